@@ -9,24 +9,22 @@
 
 #include "model.h"
 
-/* Eq. 12 as a continuity-preserving rescale of the state by A_old/A_new.  An increase
- * is taken at once: the state shrinks and the normalised dynamics let it grow back.
- * A large decrease taken at once would put the state far outside the unit circle,
- * where explicit Euler turns unstable (3 k^2 alpha dt > 2 near k ~ 6 at alpha = 20) and
- * the cubic pull-back is itself a spike.  A decrease is therefore spread over
- * per-step rescales of at most 1 + DECREASE_RATE omega dt (a factor 0.39 per period),
- * small enough that the rescaled previous derivative stays within CF of eq. 9.
- * From A_old = 0 the state is scaled by RESCALE_FROM_ZERO and grows back at rate
- * alpha; a decrease to 0 ends with a jump of at most AMPLITUDE_SNAP. */
-#define DECREASE_RATE 0.15
-#define DECREASE_MIN_OMEGA 1.2566370614359172  /* 0.2 Hz: decreases finish at low frequency too */
+/* Eq. 12 as a continuity-preserving rescale of the state by A_old/A_new.  Taken at
+ * once, a large change puts the state far off the unit circle: far outside, explicit
+ * Euler turns unstable (3 k^2 alpha dt > 2 near k ~ 6 at alpha = 20) and the cubic
+ * pull-back is itself a spike; far inside, the regrowth outruns the steady joint speed.
+ * A change is therefore spread over per-step rescales of at most 1 + AMPLITUDE_RATE
+ * omega dt (a factor 2.6 per period), small enough that the rescaled previous
+ * derivative stays within CF of eq. 9 and the radius stays near 1.  From A_old = 0 the
+ * amplitude starts at AMPLITUDE_SNAP; a decrease to 0 ends with a jump of at most that. */
+#define AMPLITUDE_RATE 0.15
+#define AMPLITUDE_MIN_OMEGA 1.2566370614359172  /* 0.2 Hz: changes finish at low frequency too */
 #define RESCALE_RADIUS 1.15
-#define RESCALE_FROM_ZERO 1e-6
 #define AMPLITUDE_SNAP 1e-3   /* rad */
 #define DIVERGED 1e6
 
 typedef struct {
-    double alpha, h, omega, cf;
+    double alpha, h, omega, cf_c0, cf_c2;
     double lag[N_JOINTS - 1];
     double mu[N_JOINTS];       /* squared target radius */
     int normalized, constrain;
@@ -40,7 +38,8 @@ static Params params(const ModelData *d) {
     p.omega = 2.0 * PI * R(d, frequency);
     p.normalized = B(d, normalized) != 0;
     p.constrain = p.normalized && B(d, constrain) != 0;
-    p.cf = (R(d, cf_c0) + R(d, cf_c2) * p.omega * p.omega) * R(d, dt);
+    p.cf_c0 = R(d, cf_c0);
+    p.cf_c2 = R(d, cf_c2);
     for (int i = 0; i < N_JOINTS - 1; i++) p.lag[i] = (&R(d, phase_lag_1))[i];
     for (int i = 0; i < N_JOINTS; i++) p.mu[i] = p.normalized ? 1.0 : A[i] * A[i];
     return p;
@@ -66,84 +65,109 @@ static void rhs(const Params *p, const double *x, const double *y, double *fx, d
     }
 }
 
-/* Time derivative of the right-hand side along the flow (dx, dy): the oscillator's
- * acceleration, for ddtheta. */
-static void rhs_rate(const Params *p, const double *x, const double *y, const double *dx,
-                     const double *dy, double *ax, double *ay) {
-    for (int i = 0; i < N_JOINTS; i++) {
-        double g = p->alpha * (p->mu[i] - (x[i] * x[i] + y[i] * y[i]));
-        double dg = -2.0 * p->alpha * (x[i] * dx[i] + y[i] * dy[i]);
-        ax[i] = g * dx[i] + dg * x[i] - p->omega * dy[i];
-        ay[i] = g * dy[i] + dg * y[i] + p->omega * dx[i];
-        int n = (i > 0) + (i < N_JOINTS - 1);
-        double c = p->h / n;
-        for (int j = i - 1; j <= i + 1; j += 2) {
-            if (j < 0 || j >= N_JOINTS) continue;
-            double phi = j > i ? p->lag[i] : -p->lag[j];
-            double cs = cos(phi), sn = sin(phi);
-            ax[i] += c * (cs * dx[j] - sn * dy[j]);
-            ay[i] += c * (sn * dx[j] + cs * dy[j]);
-        }
-    }
-}
-
 static double clampd(double v, double lo, double hi) { return v < lo ? lo : (v > hi ? hi : v); }
 
+/* Eq. 9 for oscillator i.  CF(omega) = (c0 + c2 omega^2) dt is the scale of the
+ * per-step derivative change on the steady cycle (robofish cpg fit-cf).  The bound is
+ * applied in the oscillator's co-rotating frame, to the radial and the tangential
+ * component of the derivative: there the steady cycle needs no change at all, so the
+ * bound never touches it, while turning the derivative along with the state stays free
+ * (a Cartesian box would stop that turn after a frequency drop and let the state run
+ * off the circle).  omega is the larger of the commanded rate and the rate the
+ * oscillator moves at now, so a slow-down is as quick as the turn it ends. */
+static void constrain_derivative(const Params *p, const ModelState *s, int i, double dt, double *fx, double *fy) {
+    double x = s->x[i], y = s->y[i];
+    double r = sqrt(x * x + y * y);
+    if (!(r > 0.0)) return;
+    double ex = x / r, ey = y / r;   /* radial unit vector; tangential is (-ey, ex) */
+    double vr = *fx * ex + *fy * ey, vt = -*fx * ey + *fy * ex;
+    double w = fabs(s->vt[i]) / r;
+    if (w < p->omega) w = p->omega;
+    double cf = (p->cf_c0 + p->cf_c2 * w * w) * dt;
+    double vr_c = clampd(vr, s->vr[i] - cf, s->vr[i] + cf);
+    double vt_c = clampd(vt, s->vt[i] - cf, s->vt[i] + cf);
+    if (vr_c == vr && vt_c == vt) return;  /* inside the bound: leave f bit for bit */
+    vr = vr_c;
+    vt = vt_c;
+    *fx = vr * ex - vt * ey;
+    *fy = vr * ey + vt * ex;
+}
+
 /* The derivative the next Euler step applies: eq. 8, bounded by eq. 9. */
-static void derivative(const Params *p, const ModelState *s, double *fx, double *fy) {
+static void derivative(const Params *p, const ModelState *s, double dt, double *fx, double *fy) {
     rhs(p, s->x, s->y, fx, fy);
     if (!p->constrain || !s->have_previous) return;
-    for (int i = 0; i < N_JOINTS; i++) {
-        fx[i] = clampd(fx[i], s->dx[i] - p->cf, s->dx[i] + p->cf);
-        fy[i] = clampd(fy[i], s->dy[i] - p->cf, s->dy[i] + p->cf);
-    }
+    for (int i = 0; i < N_JOINTS; i++) constrain_derivative(p, s, i, dt, &fx[i], &fy[i]);
+}
+
+/* Remember the applied derivative in the co-rotating frame of the state it left. */
+static void remember(ModelState *s, int i, double fx, double fy) {
+    double x = s->x[i], y = s->y[i];
+    double r = sqrt(x * x + y * y);
+    double ex = r > 0.0 ? x / r : 1.0, ey = r > 0.0 ? y / r : 0.0;
+    s->vr[i] = fx * ex + fy * ey;
+    s->vt[i] = -fx * ey + fy * ex;
 }
 
 static void rescale(ModelState *s, int i, double k) {
     s->x[i] *= k;
     s->y[i] *= k;
-    s->dx[i] *= k;
-    s->dy[i] *= k;
+    s->vr[i] *= k;
+    s->vt[i] *= k;
 }
 
 /* Eq. 12: follow the commanded amplitudes without a jump in theta. */
 static void apply_amplitudes(const ModelData *d, ModelState *s, const Params *p, double dt) {
     const double *A = &R(d, amplitude_1);
-    double k_step = 1.0 + DECREASE_RATE * (p->omega > DECREASE_MIN_OMEGA ? p->omega : DECREASE_MIN_OMEGA) * dt;
+    double k_step = 1.0 + AMPLITUDE_RATE * (p->omega > AMPLITUDE_MIN_OMEGA ? p->omega : AMPLITUDE_MIN_OMEGA) * dt;
     for (int i = 0; i < N_JOINTS; i++) {
         double a_old = s->amplitude[i], a_new = A[i];
         if (a_new == a_old) continue;
         if (!p->normalized) {
             s->amplitude[i] = a_new;
-        } else if (a_old == 0.0) {
-            rescale(s, i, RESCALE_FROM_ZERO);
-            s->amplitude[i] = a_new;
-        } else if (a_new > a_old) {
-            rescale(s, i, a_old / a_new);
-            s->amplitude[i] = a_new;
-        } else if (a_new == 0.0 && a_old < AMPLITUDE_SNAP) {
-            s->amplitude[i] = 0.0;
-        } else if (s->x[i] * s->x[i] + s->y[i] * s->y[i] < RESCALE_RADIUS * RESCALE_RADIUS) {
-            double a = a_old / k_step > a_new ? a_old / k_step : a_new;
-            rescale(s, i, a_old / a);
-            s->amplitude[i] = a;
+            continue;
         }
+        if (a_old == 0.0) {  /* the state kept running on the unit circle */
+            s->amplitude[i] = a_new < AMPLITUDE_SNAP ? a_new : AMPLITUDE_SNAP;
+            continue;
+        }
+        if (a_new == 0.0 && a_old <= AMPLITUDE_SNAP) {
+            s->amplitude[i] = 0.0;
+            continue;
+        }
+        double r2 = s->x[i] * s->x[i] + s->y[i] * s->y[i];
+        double a = a_old;
+        if (a_new > a_old) a = a_new < a_old * k_step ? a_new : a_old * k_step;
+        else if (r2 < RESCALE_RADIUS * RESCALE_RADIUS) a = a_new > a_old / k_step ? a_new : a_old / k_step;
+        rescale(s, i, a_old / a);
+        s->amplitude[i] = a;
     }
 }
 
+/* Outputs at the current state.  dtheta is the derivative the next Euler step applies
+ * and ddtheta the change to the one after it, (f_{k+1} - f_k) / dt, from a trial step:
+ * the pike's expansion theta + dtheta tau + ddtheta tau^2 / 2 then follows the CPG's
+ * own discrete trajectory rather than the continuous flow (they differ by
+ * O(alpha omega^2 dt), 2 % of ddtheta at alpha = 20). */
 static void update_outputs(ModelData *d, const Params *p) {
-    ModelState *s = &d->s;
-    double fx[N_JOINTS], fy[N_JOINTS], ax[N_JOINTS], ay[N_JOINTS];
-    derivative(p, s, fx, fy);
-    rhs_rate(p, s->x, s->y, fx, fy, ax, ay);
-    double wb = R(d, offset_bandwidth);
+    const ModelState *s = &d->s;
+    double dt = R(d, dt), wb = R(d, offset_bandwidth);
+    double fx[N_JOINTS], fy[N_JOINTS], gx[N_JOINTS], gy[N_JOINTS];
+    derivative(p, s, dt, fx, fy);
+    ModelState next = *s;
+    for (int i = 0; i < N_JOINTS; i++) {
+        remember(&next, i, fx[i], fy[i]);
+        next.x[i] += fx[i] * dt;
+        next.y[i] += fy[i] * dt;
+    }
+    next.have_previous = 1;
+    derivative(p, &next, dt, gx, gy);
     for (int i = 0; i < N_JOINTS; i++) {
         double gain = p->normalized ? s->amplitude[i] : 1.0;
         double ddb = wb * wb * ((&R(d, offset_1))[i] - s->b[i]) - 2.0 * wb * s->db[i];
-        double ay_i = p->constrain ? clampd(ay[i], -p->cf / R(d, dt), p->cf / R(d, dt)) : ay[i];
         (&R(d, theta_1))[i] = gain * s->y[i] + s->b[i];
         (&R(d, dtheta_1))[i] = gain * fy[i] + s->db[i];
-        (&R(d, ddtheta_1))[i] = gain * ay_i + ddb;
+        (&R(d, ddtheta_1))[i] = gain * (gy[i] - fy[i]) / dt + ddb;
         (&R(d, x_1))[i] = s->x[i];
         (&R(d, y_1))[i] = s->y[i];
     }
@@ -160,7 +184,7 @@ fmi2Status model_initialize(ModelInstance *comp, ModelData *d) {
         if (i > 0) phase -= p.lag[i - 1];
         s->x[i] = radius * cos(phase);
         s->y[i] = radius * sin(phase);
-        s->dx[i] = s->dy[i] = 0.0;
+        s->vr[i] = s->vt[i] = 0.0;
         s->amplitude[i] = a;
         s->b[i] = (&R(d, offset_1))[i];
         s->db[i] = 0.0;
@@ -178,20 +202,20 @@ fmi2Status model_do_step(ModelInstance *comp, ModelData *d, double t, uint64_t n
     for (uint64_t k = 0; k < n; k++) {
         apply_amplitudes(d, s, &p, dt);
         double fx[N_JOINTS], fy[N_JOINTS];
-        derivative(&p, s, fx, fy);
+        derivative(&p, s, dt, fx, fy);
         for (int i = 0; i < N_JOINTS; i++) {
+            remember(s, i, fx[i], fy[i]);
             s->x[i] += fx[i] * dt;
             s->y[i] += fy[i] * dt;
-            s->dx[i] = fx[i];
-            s->dy[i] = fy[i];
             /* critically damped offset filter, semi-implicit Euler */
             s->db[i] += (wb * wb * (b_cmd[i] - s->b[i]) - 2.0 * wb * s->db[i]) * dt;
             s->b[i] += s->db[i] * dt;
             double r2 = s->x[i] * s->x[i] + s->y[i] * s->y[i];
             if (!(r2 < DIVERGED)) {
                 fmu_log(comp, fmi2Error, "logStatusError",
-                        "oscillator %d diverged at t = %.6f s (radius %g): in original mode alpha*A^2*dt = %g must stay well below 1",
-                        i + 1, t + (double)(k + 1) * dt, sqrt(r2), p.alpha * p.mu[i] * dt);
+                        "oscillator %d diverged at t = %.6f s (radius %g)%s",
+                        i + 1, t + (double)(k + 1) * dt, sqrt(r2),
+                        p.normalized ? "" : ": in original mode alpha A^2 dt must stay well below 1");
                 return fmi2Error;
             }
         }
