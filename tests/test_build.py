@@ -11,12 +11,22 @@ from fmpy.validation import validate_fmu
 
 import build_fmus
 from fmi_checks import run_call_sequence
+from robofish_cosim.paths import fmu_path
 
 
+MODELS = {"NCPG": "amplitude[1]", "Pike": "theta[1]"}  # model: an input for the call sequence
+
+
+@pytest.mark.parametrize("model", MODELS)
 @pytest.mark.parametrize("sanitize", [False, True])
-def test_ncpg_validates(ncpg_fmu, ncpg_fmu_sanitized, sanitize):
-    fmu = ncpg_fmu_sanitized if sanitize else ncpg_fmu
+def test_fmus_validate(model, sanitize):
+    fmu = fmu_path(model, sanitize=sanitize)
     assert validate_fmu(str(fmu)) == []
+    md = read_model_description(str(fmu))
+    for v in md.modelVariables:
+        assert v.description, v.name
+        if v.type == "Real":
+            assert v.unit, v.name
 
 
 def test_ncpg_archive_layout_and_variables(ncpg_fmu):
@@ -93,8 +103,9 @@ def test_bad_model_toml_names_file_key_and_expectation(tmp_path, edit, key):
     assert str(toml) in msg and key in msg and "expected" in msg
 
 
-def test_sanitizer_call_sequence_is_clean(ncpg_fmu_sanitized, tmp_path):
-    r = run_call_sequence(ncpg_fmu_sanitized, tmp_path, "amplitude[1]")
+@pytest.mark.parametrize("model", MODELS)
+def test_sanitizer_call_sequence_is_clean(model, tmp_path):
+    r = run_call_sequence(fmu_path(model, sanitize=True), tmp_path, MODELS[model])
     assert r.returncode == 0, r.stdout + r.stderr
     assert "call sequence OK" in r.stdout
     assert "runtime error" not in r.stderr and "AddressSanitizer" not in r.stderr

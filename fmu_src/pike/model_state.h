@@ -1,0 +1,36 @@
+/* Pike model state: plain data, no pointers (memcpy'd into FMU states). */
+#ifndef PIKE_MODEL_STATE_H
+#define PIKE_MODEL_STATE_H
+
+#define PIKE_NJ 4            /* tail joints */
+#define PIKE_NB 5            /* bodies: head + 4 links */
+
+/* Quantities derived from the parameters once, at initialization (parameters are fixed). */
+typedef struct {
+    double len[PIKE_NB], mass[PIKE_NB], inertia[PIKE_NB], volume[PIKE_NB];
+    /* added mass about each body's midpoint, body axes (surge, sway, yaw) */
+    double ma11[PIKE_NB], ma22[PIKE_NB], ma23[PIKE_NB], ma33[PIKE_NB];
+    double kt[PIKE_NB];      /* 1/2 rho ct P: tangential drag per length per (m/s)^2 */
+    double kn[PIKE_NB];      /* 1/2 rho cn h: normal drag per length per (m/s)^2 */
+    double mass_total;
+    double rho;
+    /* caudal fin, fixed to link 4: distances behind link 4's midpoint */
+    double fin_d_force;      /* quarter chord: where lift and drag act */
+    double fin_d_aoa;        /* where the angle of attack is evaluated */
+    double fin_q;            /* 1/2 rho S */
+    double fin_cla;          /* attached lift slope k_L 2 pi AR/(AR+2) */
+    double fin_kind;         /* 1/(pi e AR) */
+    double fin_cd0, fin_cd90, fin_s2stall, fin_s2width;
+} PikeGeom;
+
+typedef struct {
+    double q[6];             /* x, y, psi (world pose of the head), u, v, r (head frame) */
+    /* Where the prescribed motion stood at the end of the last step: the inputs of the
+     * next step are compared with it, and a mismatch is applied as an impulsive joint
+     * motion that conserves the fish's generalized momentum (see doc.md). */
+    double th_end[PIKE_NJ], dth_end[PIKE_NJ];
+    double cur_end[2];
+    PikeGeom g;
+} ModelState;
+
+#endif
