@@ -168,35 +168,37 @@ def test_forward_speed_grows_with_amplitude(pike_fmu):
 
 
 def test_paper_gait_speed_and_lateral_range(pike_fmu):
-    """Defaults against the paper's initial gait (calibration targets 0.30 m/s, 0.24 m/s):
-    the speed is met by `ct`; the lateral range is what the documented defaults give
-    (doc.md, "Calibration": 0.24 needs fin_cd90 = 3.6 and ct = 0.14)."""
+    """Prescribed paper gait (times the N-CPG's 1.053) against the calibration targets
+    0.30 m/s and 0.24 m/s (the coupled check is in tests/test_calibration.py)."""
     r = last_period(swim(pike_fmu, 20.0))
     u, vrange = r["u"][:-1].mean(), np.ptp(r["v"])
     assert abs(u - 0.30) < 0.01, u
-    assert 0.15 < vrange < 0.26, vrange
+    assert abs(vrange - 0.24) < 0.02, vrange
     assert r["thrust"][:-1].mean() > 0 and r["power"][:-1].mean() > 0
 
 
 # ---------------------------------------------------------------- convergence
 
 def test_internal_step_convergence_is_fourth_order(pike_fmu):
-    """RK4 at dt = 2.5, 1.25, 0.625 ms with the same 10 ms communication step (the joint
-    motion within a step is the same quadratic for every dt, so only the integrator
-    changes): the observed order log2(|q_dt - q_dt/2| / |q_dt/2 - q_dt/4|) of the 10 s pose
-    is 4 (3.8 measured).  Coarser steps are pre-asymptotic (the stall blend of the fin is
-    steep: 6.3 from 10/5/2.5 ms), finer ones hit the round-off floor near 1e-11.  At the
-    default 1 ms, halving dt moves the 10 s pose by less than 1e-8 m."""
-    ends = {}
-    for dt in (0.0025, 0.00125, 0.000625, 0.001, 0.0005):
+    """RK4 at dt = 10, 5, 2.5 ms with the same 10 ms communication step (the joint motion
+    within a step is the same quadratic for every dt, so only the integrator changes),
+    against a 0.3125 ms reference: the observed order over the two halvings,
+    log2(e_10 / e_2.5) / 2, of the whole 10 s pose trajectory is about 4.7 (3.5 for the
+    first halving, 5.9 for the second: the quadratic drag |w| w is only C1 where a
+    body's normal velocity changes sign, so single halvings scatter around 4).  A first-
+    or second-order integrator would show 1 or 2.  At the default 1 ms, halving dt moves
+    the 10 s pose by less than 1e-8 m."""
+    def pose(dt):
         r = swim(pike_fmu, 10.0, dt=dt)
-        ends[dt] = np.array([r["x"][-1], r["y"][-1], r["psi"][-1]])
-    e1 = np.abs(ends[0.0025] - ends[0.00125]).max()
-    e2 = np.abs(ends[0.00125] - ends[0.000625]).max()
-    order = math.log2(e1 / e2)
-    print(f"observed order {order:.2f} (errors {e1:.3g}, {e2:.3g})")
-    assert 3.3 < order < 4.7, (order, e1, e2)
-    assert np.abs(ends[0.001] - ends[0.0005]).max() < 1e-8
+        return np.array([r["x"], r["y"], r["psi"]])
+    ref = pose(0.0003125)
+    e = {dt: np.abs(pose(dt) - ref).max() for dt in (0.01, 0.005, 0.0025)}
+    order = math.log2(e[0.01] / e[0.0025]) / 2
+    print(f"observed order {order:.2f} (errors {e})")
+    assert 3.3 < order < 6.0, (order, e)
+    assert e[0.01] > e[0.005] > e[0.0025]
+    end = lambda r: np.array([r["x"][-1], r["y"][-1], r["psi"][-1]])  # noqa: E731
+    assert np.abs(end(swim(pike_fmu, 10.0, dt=0.001)) - end(swim(pike_fmu, 10.0, dt=0.0005))).max() < 1e-8
 
 
 # ---------------------------------------------------------------- currents
