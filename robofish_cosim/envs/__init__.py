@@ -1,0 +1,12 @@
+"""Gymnasium environments of RoboFish (registered on import of `robofish_cosim`)."""
+from .pike_ncpg import PikeNCPGEnv, action_meaning, feasible, reward_of
+
+ENV_ID = "RoboFish/PikeNCPG-v0"
+
+__all__ = ["ENV_ID", "PikeNCPGEnv", "action_meaning", "feasible", "reward_of", "register"]
+
+
+def register() -> None:
+    import gymnasium
+    if ENV_ID not in gymnasium.registry:
+        gymnasium.register(id=ENV_ID, entry_point="robofish_cosim.envs:PikeNCPGEnv", max_episode_steps=30)

@@ -1,0 +1,313 @@
+"""Gymnasium env: tune the N-CPG of the co-simulated robotic pike for speed and a steady head."""
+from __future__ import annotations
+
+from typing import Any, Mapping, Sequence
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ..ncpg import PAPER_AMPLITUDES_DEG, PAPER_FREQUENCY_HZ, PAPER_PHASE_LAGS_DEG
+
+MAX_DEG = 60.0
+N_ACTIONS = 15
+NO_OP = 14
+
+
+def action_meaning(action: int) -> str:
+    """'amplitude[2] +', 'phase_lag[1] -', 'no-op'."""
+    if action == NO_OP:
+        return "no-op"
+    if action < 8:
+        return f"amplitude[{action // 2 + 1}] {'+-'[action % 2]}"
+    return f"phase_lag[{(action - 8) // 2 + 1}] {'+-'[action % 2]}"
+
+
+def feasible(amplitudes: Sequence[float], lags: Sequence[float]) -> bool:
+    """The paper's prior knowledge: everything in [0, 60] deg, amplitudes non-decreasing head to tail."""
+    a, p = np.asarray(amplitudes, float), np.asarray(lags, float)
+    return bool(np.all(a >= 0) and np.all(a <= MAX_DEG) and np.all(np.diff(a) >= 0)
+                and np.all(p >= 0) and np.all(p <= MAX_DEG))
+
+
+def reward_of(mean_u: float, v_range: float, a: float = 200.0, b: float = 100.0) -> float:
+    """Eq. 14: a * mean(u)^2 - b * range(v) (kinetic-energy reward, head-swing penalty)."""
+    return a * mean_u ** 2 - b * v_range
+
+
+class PikeNCPGEnv(gym.Env):
+    """The robotic pike (Pike.fmu) driven by its N-CPG (NCPG.fmu), co-simulated; the agent
+    tunes the CPG's amplitudes and phase lags once per swimming period (paper section 4).
+
+    ## Observation: `Box(8, float32)`
+
+    | index | observation | unit | range |
+    |---|---|---|---|
+    | 0-3 | amplitude of joint 1-4 (head to tail) | deg | 0 .. 60 |
+    | 4-6 | phase lag of joint i+1 behind joint i | deg | 0 .. 60 |
+    | 7 | mean forward speed u over the measured period | m/s | -2 .. 2 |
+
+    ## Action: `Discrete(15)`
+
+    | action | effect |
+    |---|---|
+    | 2i, 2i+1 (i = 0..3) | amplitude of joint i+1 up / down by `amplitude_step` |
+    | 8+2j, 9+2j (j = 0..2) | phase lag j+1 up / down by `phase_step` |
+    | 14 | no change |
+
+    An action that would break the paper's prior knowledge (everything in [0, 60] deg,
+    amplitudes non-decreasing from head to tail) leaves the parameters unchanged;
+    `info["constraint_violated"]` says so.
+
+    ## Step
+
+    The new parameters go to the N-CPG (which keeps the joint angles continuous), the
+    fish swims `settle_periods` periods to settle, then one period is measured.
+
+    ## Reward
+
+    `a * mean(u)^2 - b * range(v)` over the measured period (eq. 14; u: head forward
+    speed, v: head lateral velocity, head frame), a = 200, b = 100.  A negative mean
+    forward speed gives `negative_speed_penalty` instead and ends the episode.
+
+    ## Episode end
+
+    `terminated` on a negative mean forward speed; truncation after 30 actions comes from
+    the `TimeLimit` of the registered id `RoboFish/PikeNCPG-v0` (`max_episode_steps=30`).
+
+    ## Reset
+
+    `reset(seed=, options={"to": "best" | "initial"})`: to the best parameters recorded so
+    far (the paper's trick, default `reset_to`) or to the initial ones A = [10, 15, 20, 25]
+    deg, lags [30, 15, 15] deg at 1 Hz.  A reset restores a snapshot of the co-simulation
+    (no re-instantiation, no re-settling).  A seeded reset also forgets the best record,
+    so that seeded resets are reproducible.
+
+    ## Arguments
+
+    - `amplitude_step`, `phase_step` (deg, default 5): an action's increment.  Twelve
+      steps span the range, so 30 actions reach any point of it from the start.
+    - `settle_periods` (default 2): periods swum before measuring.  After a 5 deg change
+      the measured reward is then within 0.5 % of its final value (the N-CPG follows an
+      amplitude change within 0.2 s, the fish's speed with a time constant of about
+      0.3 s, a phase-lag change within about a second).
+    - `measure_periods` (default 1): the paper's "one period after the speed settled".
+    - `reward_a`, `reward_b`, `negative_speed_penalty` (default -100).
+    - `reset_to`: "best" (default) or "initial".
+    - `warmup_periods` (default 20): swum once at the initial parameters before the first
+      reset, from rest to steady swimming.
+    - `frequency` (Hz, default 1), `initial_amplitudes`, `initial_phase_lags` (deg).
+    - `scenario`: a scenario file or `Scenario` (FMUs, parameter overrides, comm step,
+      disturbances as functions of simulated time); `pike_parameters`, `ncpg_parameters`,
+      `comm_step` override it.
+
+    The co-simulation is built on the first reset inside the process that uses the env,
+    so the env pickles (an FMU never does) and runs in vector envs.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, amplitude_step: float = 5.0, phase_step: float = 5.0, settle_periods: float = 2.0,
+                 measure_periods: float = 1.0, reward_a: float = 200.0, reward_b: float = 100.0,
+                 negative_speed_penalty: float = -100.0, reset_to: str = "best", warmup_periods: float = 20.0,
+                 frequency: float = PAPER_FREQUENCY_HZ,
+                 initial_amplitudes: Sequence[float] = PAPER_AMPLITUDES_DEG,
+                 initial_phase_lags: Sequence[float] = PAPER_PHASE_LAGS_DEG,
+                 scenario: Any = None, pike_parameters: Mapping[str, float] | None = None,
+                 ncpg_parameters: Mapping[str, float] | None = None, comm_step: float | None = None):
+        super().__init__()
+        if reset_to not in ("best", "initial"):
+            raise ValueError(f"reset_to = {reset_to!r}: expected 'best' or 'initial'")
+        if not feasible(initial_amplitudes, initial_phase_lags):
+            raise ValueError(f"initial parameters {list(initial_amplitudes)}, {list(initial_phase_lags)} break the "
+                             "prior knowledge: expected values in [0, 60] deg, amplitudes non-decreasing")
+        for name, v in (("amplitude_step", amplitude_step), ("phase_step", phase_step),
+                        ("measure_periods", measure_periods), ("frequency", frequency)):
+            if not v > 0:
+                raise ValueError(f"{name} = {v}: expected > 0")
+        if not settle_periods >= 0:
+            raise ValueError(f"settle_periods = {settle_periods}: expected >= 0")
+        self.amplitude_step, self.phase_step = float(amplitude_step), float(phase_step)
+        self.settle_periods, self.measure_periods = float(settle_periods), float(measure_periods)
+        self.reward_a, self.reward_b = float(reward_a), float(reward_b)
+        self.negative_speed_penalty = float(negative_speed_penalty)
+        self.reset_to = reset_to
+        self.warmup_periods = float(warmup_periods)
+        self.frequency = float(frequency)
+        self.initial_amplitudes = tuple(float(a) for a in initial_amplitudes)
+        self.initial_phase_lags = tuple(float(p) for p in initial_phase_lags)
+        self.scenario = scenario
+        self.pike_parameters = dict(pike_parameters or {})
+        self.ncpg_parameters = dict(ncpg_parameters or {})
+        self.comm_step = comm_step
+        high = np.array([MAX_DEG] * 7 + [2.0], dtype=np.float32)
+        low = np.array([0.0] * 7 + [-2.0], dtype=np.float32)
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.action_space = spaces.Discrete(N_ACTIONS)
+        self._system = None
+        self._initial = None          # (snapshot, observation, metrics) at the initial parameters
+        self.best_params: dict[str, Any] | None = None
+        self._best_snapshot = None
+        self._best_obs = None
+        self.amplitudes = np.array(self.initial_amplitudes)
+        self.phase_lags = np.array(self.initial_phase_lags)
+        self._obs = None
+
+    # ------------------------------------------------------------------ co-simulation
+
+    def _build(self):
+        from ..system import CPGCommand, PikeSystem
+        sc = self.scenario
+        if sc is not None and not hasattr(sc, "disturbances"):
+            from ..scenario import load_scenario
+            sc = self.scenario = load_scenario(sc)
+        kwargs: dict[str, Any] = {}
+        pike, ncpg = {}, {}
+        if sc is not None:
+            kwargs.update(comm_step=sc.comm_step, scheme=sc.scheme, input_derivatives=sc.input_derivatives,
+                          pike_fmu=sc.fmus.get("pike"), ncpg_fmu=sc.fmus.get("ncpg"))
+            pike.update(sc.parameters.get("pike", {}))
+            ncpg.update(sc.parameters.get("ncpg", {}))
+        pike.update(self.pike_parameters)
+        ncpg.update(self.ncpg_parameters)
+        if self.comm_step is not None:
+            kwargs["comm_step"] = self.comm_step
+        cpg = CPGCommand(self.initial_amplitudes, self.initial_phase_lags, self.frequency)
+        system = PikeSystem(pike_parameters=pike, ncpg_parameters=ncpg, cpg=cpg, **kwargs)
+        if sc is not None and sc.disturbances:
+            sc.disturbances.attach(system)
+        system.run_periods(self.warmup_periods, record=False)
+        self._system = system
+        obs, metrics = self._measure()
+        self._initial = (system.snapshot(), obs, metrics)
+
+    def _measure(self) -> tuple[np.ndarray, dict[str, float]]:
+        """Settle, measure, return the observation and the period's figures."""
+        s = self._system
+        if self.settle_periods > 0:
+            s.run_periods(self.settle_periods, record=False)
+        swim = s.run_periods(self.measure_periods)
+        mean_u, v_range = float(np.mean(swim.u)), float(np.ptp(swim.v))
+        metrics = {"mean_u": mean_u, "v_range": v_range, "mean_power": float(np.mean(swim.power)),
+                   "reward": reward_of(mean_u, v_range, self.reward_a, self.reward_b)}
+        obs = np.concatenate([self.amplitudes, self.phase_lags, [mean_u]]).astype(np.float32)
+        return np.clip(obs, self.observation_space.low, self.observation_space.high), metrics
+
+    def _record_best(self, metrics: dict[str, float], obs: np.ndarray) -> None:
+        if self.best_params is not None and metrics["reward"] <= self.best_params["reward"]:
+            return
+        self.best_params = {"amplitudes_deg": self.amplitudes.tolist(), "phase_lags_deg": self.phase_lags.tolist(),
+                            "reward": metrics["reward"], "mean_u": metrics["mean_u"], "v_range": metrics["v_range"]}
+        if self._best_snapshot is not None:
+            self._best_snapshot.free()
+        self._best_snapshot = self._system.snapshot()
+        self._best_obs = obs.copy()
+
+    def _info(self, metrics: dict[str, float], **extra) -> dict[str, Any]:
+        return {"amplitudes_deg": self.amplitudes.tolist(), "phase_lags_deg": self.phase_lags.tolist(),
+                "best_params": dict(self.best_params) if self.best_params else None, **metrics, **extra}
+
+    # ------------------------------------------------------------------ gymnasium API
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        to = (options or {}).get("to", self.reset_to)
+        if to not in ("best", "initial"):
+            raise ValueError(f"reset options['to'] = {to!r}: expected 'best' or 'initial'")
+        if self._system is None:
+            self._build()
+        if seed is not None:
+            self._forget_best()
+        snap, obs, metrics = self._initial
+        self.amplitudes = np.array(self.initial_amplitudes)
+        self.phase_lags = np.array(self.initial_phase_lags)
+        if to == "best" and self.best_params is not None:
+            snap, obs = self._best_snapshot, self._best_obs
+            self.amplitudes = np.array(self.best_params["amplitudes_deg"])
+            self.phase_lags = np.array(self.best_params["phase_lags_deg"])
+            metrics = {k: self.best_params[k] for k in ("mean_u", "v_range", "reward")}
+        self._system.restore(snap)
+        if self.best_params is None:
+            self._record_best(metrics, obs)  # the initial parameters are the first best
+        self._obs = obs.copy()
+        return obs.copy(), self._info(metrics)
+
+    def _forget_best(self) -> None:
+        if self._best_snapshot is not None:
+            self._best_snapshot.free()
+        self._best_snapshot = None
+        self._best_obs = None
+        self.best_params = None
+
+    def step(self, action):
+        if self._system is None:
+            raise RuntimeError("call reset() before step()")
+        if not self.action_space.contains(action):
+            raise ValueError(f"action {action!r}: expected an integer in [0, {N_ACTIONS - 1}]")
+        action = int(action)
+        amplitudes, lags = self.amplitudes.copy(), self.phase_lags.copy()
+        if action < 8:
+            amplitudes[action // 2] += self.amplitude_step * (1 if action % 2 == 0 else -1)
+        elif action < NO_OP:
+            lags[(action - 8) // 2] += self.phase_step * (1 if action % 2 == 0 else -1)
+        violated = not feasible(amplitudes, lags)
+        if not violated:
+            self.amplitudes, self.phase_lags = amplitudes, lags
+            self._system.set_cpg(amplitudes_deg=self.amplitudes, phase_lags_deg=self.phase_lags)
+        obs, metrics = self._measure()
+        terminated = metrics["mean_u"] < 0
+        reward = self.negative_speed_penalty if terminated else metrics["reward"]
+        if not terminated:
+            self._record_best(metrics, obs)
+        self._obs = obs
+        return obs, float(reward), bool(terminated), False, self._info(
+            metrics, action=action_meaning(action), constraint_violated=violated)
+
+    def evaluate(self, amplitudes_deg: Sequence[float], phase_lags_deg: Sequence[float],
+                 settle_periods: float | None = None) -> tuple[float, dict[str, float]]:
+        """Reward of one parameter set, measured as a step measures it, from the steady
+        swim at the initial parameters (the PSO objective).  The episode state is kept."""
+        if self._system is None:
+            self._build()
+        if not feasible(amplitudes_deg, phase_lags_deg):
+            raise ValueError(f"{list(amplitudes_deg)}, {list(phase_lags_deg)}: expected values in [0, 60] deg, "
+                             "amplitudes non-decreasing")
+        keep = self._system.snapshot()
+        saved = self.amplitudes, self.phase_lags
+        try:
+            self._system.restore(self._initial[0])
+            self.amplitudes, self.phase_lags = np.array(amplitudes_deg, float), np.array(phase_lags_deg, float)
+            self._system.set_cpg(amplitudes_deg=self.amplitudes, phase_lags_deg=self.phase_lags)
+            old = self.settle_periods
+            if settle_periods is not None:
+                self.settle_periods = float(settle_periods)
+            try:
+                _, metrics = self._measure()
+            finally:
+                self.settle_periods = old
+            reward = self.negative_speed_penalty if metrics["mean_u"] < 0 else metrics["reward"]
+        finally:
+            self.amplitudes, self.phase_lags = saved
+            self._system.restore(keep)
+            keep.free()
+        return float(reward), metrics
+
+    @property
+    def system(self):
+        """The co-simulated PikeSystem (built on first reset)."""
+        return self._system
+
+    def close(self):
+        if self._system is not None:
+            self._system.close()
+            self._system = None
+            self._initial = None
+            self._best_snapshot = None
+        super().close()
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        for k in ("_system", "_initial", "_best_snapshot", "_best_obs", "_obs"):
+            state[k] = None
+        state["best_params"] = None
+        return state

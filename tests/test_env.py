@@ -1,0 +1,139 @@
+"""The Gymnasium env over the co-simulated pike: API, reward, constraints, episode end."""
+from __future__ import annotations
+
+import pickle
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import robofish_cosim  # noqa: F401  (registers the env)
+from robofish_cosim.envs import ENV_ID, PikeNCPGEnv, reward_of
+from robofish_cosim.scenario import parse_scenario
+
+FAST = dict(settle_periods=1.0, warmup_periods=8.0)
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = gym.make(ENV_ID, **FAST)
+    yield e
+    e.close()
+
+
+def test_check_env_passes_without_warnings():
+    e = gym.make(ENV_ID, **FAST).unwrapped  # made, so that it has a spec
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(e)
+    assert [str(w.message) for w in caught] == []
+    e.close()
+    e.close()  # twice is harmless
+
+
+def test_spaces_and_observation(env):
+    assert env.observation_space.shape == (8,) and env.observation_space.dtype == np.float32
+    assert env.action_space.n == 15
+    obs, info = env.reset(seed=1, options={"to": "initial"})
+    assert obs.dtype == np.float32 and env.observation_space.contains(obs)
+    assert np.allclose(obs[:7], [10, 15, 20, 25, 30, 15, 15])
+    assert 0.25 < obs[7] < 0.35  # the calibrated 0.30 m/s
+
+
+def test_seeded_reset_and_same_actions_are_deterministic():
+    actions = [6, 6, 4, 8, 14, 11, 0, 3]
+    runs = []
+    for _ in range(2):
+        e = gym.make(ENV_ID, **FAST)
+        obs, _ = e.reset(seed=42)
+        trace = [obs]
+        for a in actions:
+            obs, r, *_ = e.step(a)
+            trace.append(np.append(obs, r))
+        runs.append(trace)
+        e.close()
+    for a, b in zip(*runs):
+        assert np.array_equal(a, b)
+
+
+def test_reward_is_eq14_of_the_measured_period(env):
+    env.reset(seed=3)
+    obs, reward, terminated, truncated, info = env.step(6)
+    assert not terminated and not truncated
+    assert reward == pytest.approx(200 * info["mean_u"] ** 2 - 100 * info["v_range"], rel=1e-12)
+    assert reward == reward_of(info["mean_u"], info["v_range"])
+    assert obs[7] == pytest.approx(info["mean_u"], rel=1e-6)
+    assert info["amplitudes_deg"] == [10, 15, 20, 30]
+
+
+def test_constraints_leave_parameters_unchanged(env):
+    env.reset(seed=5, options={"to": "initial"})
+    env.step(0)                                  # A1 10 -> 15 (= A2, still non-decreasing)
+    _, _, _, _, info = env.step(0)               # A1 15 -> 20 > A2: refused
+    assert info["constraint_violated"] and info["amplitudes_deg"] == [15, 15, 20, 25]
+    for _ in range(6):
+        _, _, _, _, info = env.step(11)          # lag 2: 15 -> 10 -> ... -> 0, then refused
+    assert info["constraint_violated"] and info["phase_lags_deg"] == [30, 0, 15]
+    for _ in range(8):
+        _, _, _, _, info = env.step(6)           # A4 up to 60, then refused
+    assert info["constraint_violated"] and info["amplitudes_deg"][3] == 60
+    _, _, _, _, info = env.step(14)
+    assert not info["constraint_violated"]
+
+
+def test_thirty_actions_truncate(env):
+    env.reset(seed=6)
+    for k in range(30):
+        _, _, terminated, truncated, _ = env.step(14)
+        assert not terminated
+        assert truncated == (k == 29)
+
+
+def test_negative_speed_is_penalised_and_terminates():
+    sc = parse_scenario({"name": "backwards", "duration": 60.0,
+                         "disturbance": [{"type": "current", "velocity": [-1.0, 0.0], "start": 0.0}]})
+    e = PikeNCPGEnv(scenario=sc, **FAST)
+    e.reset(seed=0)
+    obs, reward, terminated, truncated, info = e.step(14)
+    assert info["mean_u"] < 0 and terminated and not truncated
+    assert reward == -100.0
+    e.close()
+
+
+def test_reset_to_best_restores_the_best_parameters(env):
+    env.reset(seed=7, options={"to": "initial"})
+    for a in (6, 6, 6, 4):
+        env.step(a)
+    best = env.unwrapped.best_params
+    obs, info = env.reset(options={"to": "best"})
+    assert list(obs[:4]) == best["amplitudes_deg"] and list(obs[4:7]) == best["phase_lags_deg"]
+    obs, _ = env.reset(options={"to": "initial"})
+    assert np.allclose(obs[:7], [10, 15, 20, 25, 30, 15, 15])
+    assert env.unwrapped.best_params == best  # the record survives an unseeded reset
+
+
+def test_evaluate_measures_like_a_step(env):
+    env.reset(seed=8, options={"to": "initial"})
+    _, r_step, *_ = env.step(6)
+    r_eval, m = env.unwrapped.evaluate([10, 15, 20, 30], [30, 15, 15])
+    assert r_eval == pytest.approx(r_step, rel=1e-9)
+
+
+def test_env_pickles_and_runs_in_vector_envs():
+    e = PikeNCPGEnv(**FAST)
+    e.reset(seed=0)
+    clone = pickle.loads(pickle.dumps(e))
+    assert clone.system is None
+    obs, _ = clone.reset(seed=0)
+    assert obs.shape == (8,)
+    e.close()
+    clone.close()
+    for vec_cls in (gym.vector.SyncVectorEnv, gym.vector.AsyncVectorEnv):
+        vec = vec_cls([lambda: gym.make(ENV_ID, **FAST)] * 2)
+        obs, _ = vec.reset(seed=[0, 1])
+        obs, rew, term, trunc, _ = vec.step(np.array([6, 14]))
+        assert obs.shape == (2, 8) and rew.shape == (2,)
+        assert obs[0, 3] == 30 and obs[1, 3] == 25
+        vec.close()

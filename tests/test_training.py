@@ -1,0 +1,48 @@
+"""`robofish train` (DQN) and `robofish optimize --method pso` end to end on the real env."""
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+import torch
+
+from robofish_cosim.cli import main
+
+OUTPUTS = ("agent.pt", "best_params.json", "training.csv", "training_curve.png", "speed_comparison.png")
+
+
+def _rows_without_wall_time(path):
+    with open(path) as f:
+        return [{k: v for k, v in row.items() if k != "wall_time"} for row in csv.DictReader(f)]
+
+
+def test_dqn_smoke_run_writes_everything_and_is_reproducible(tmp_path):
+    runs = []
+    for k in range(2):
+        out = tmp_path / f"run{k}"
+        assert main(["train", "--episodes", "2", "--seed", "3", "--out", str(out), "--quiet"]) == 0
+        for name in OUTPUTS:
+            assert (out / name).stat().st_size > 0, name
+        runs.append(out)
+    assert _rows_without_wall_time(runs[0] / "training.csv") == _rows_without_wall_time(runs[1] / "training.csv")
+    a, b = (torch.load(r / "agent.pt", weights_only=False) for r in runs)
+    wa, wb = a["q_state_dict"], b["q_state_dict"]
+    assert wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
+    best = json.loads((runs[0] / "best_params.json").read_text())
+    assert len(best["amplitudes_deg"]) == 4 and len(best["phase_lags_deg"]) == 3
+
+
+@pytest.mark.slow
+def test_dqn_and_pso_beat_the_initial_parameters(tmp_path):
+    from robofish_cosim.envs import PikeNCPGEnv
+    env = PikeNCPGEnv()
+    initial, _ = env.evaluate([10, 15, 20, 25], [30, 15, 15])
+    env.close()
+    assert main(["train", "--episodes", "15", "--seed", "0", "--out", str(tmp_path / "dqn"), "--quiet"]) == 0
+    dqn = json.loads((tmp_path / "dqn" / "best_params.json").read_text())
+    assert dqn["reward"] > initial + 5.0, (dqn["reward"], initial)
+    assert main(["optimize", "--method", "pso", "--budget", "150", "--seed", "0", "--out", str(tmp_path / "pso")]) == 0
+    pso = json.loads((tmp_path / "pso" / "best_params.json").read_text())
+    assert pso["reward"] > initial + 5.0, (pso["reward"], initial)
+    assert pso["evaluations"] == 150
