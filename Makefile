@@ -23,6 +23,7 @@ fmus: $(STAMP)
 
 demo: fmus
 	$(VENV)/bin/robofish plot cpg --out out/demo
+	$(VENV)/bin/robofish run scenarios/calm.toml --out out/demo
 
 test: fmus
 	$(PY) -m pytest -q

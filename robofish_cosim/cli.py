@@ -33,6 +33,57 @@ def _cpg(args) -> int:
     return 2
 
 
+def _run(args) -> int:
+    from .run import main as run_main
+    return run_main(args)
+
+
+def _trace(args) -> int:
+    from . import trace
+    try:
+        if args.action == "info":
+            print(trace.info(args.file))
+            return 0
+        if args.action == "csv":
+            if not args.topic:
+                print(f"robofish trace csv: --topic is required (one of {', '.join(trace.signal_topics())})")
+                return 2
+            if args.out:
+                with open(args.out, "w", newline="") as f:
+                    n = trace.to_csv(args.file, args.topic, f)
+                print(f"wrote {n} rows to {args.out}")
+            else:
+                trace.to_csv(args.file, args.topic)
+            return 0
+        from .run_plots import plot_trace
+        for p in plot_trace(args.file, args.out or Path(args.file).parent):
+            print(f"wrote {p}")
+        return 0
+    except (FileNotFoundError, KeyError) as e:
+        print(f"robofish trace {args.action}: {e.args[0] if e.args else e}")
+        return 2
+
+
+def _export_ssp(args) -> int:
+    from .ssp import main as ssp_main
+    return ssp_main(args)
+
+
+def _calibrate(args) -> int:
+    from .calibration import main as calibrate_main
+    return calibrate_main(args)
+
+
+def _train(args) -> int:
+    from .optimisation import train_command
+    return train_command(args)
+
+
+def _optimize(args) -> int:
+    from .optimisation import optimize_command
+    return optimize_command(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .paths import FMU_DIR
     ap = argparse.ArgumentParser(prog="robofish", description=__doc__)
@@ -53,6 +104,47 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("action", choices=["fit-cf"])
     p.add_argument("--out", default=None, help="folder for the fit's figure")
     p.set_defaults(func=_cpg)
+
+    p = sub.add_parser("calibrate", help="fit the pike's ct and fin_cd90 to the paper's 0.30 m/s and 0.24 m/s")
+    p.add_argument("--write", action="store_true", help="make the fitted values the Pike FMU's defaults and rebuild it")
+    p.set_defaults(func=_calibrate)
+
+    p = sub.add_parser("train", help="optimise the N-CPG with DQN: agent.pt, best_params.json, training.csv, figures")
+    p.add_argument("--episodes", type=int, default=60, help="episodes of at most 30 actions (paper: 60)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="out/train", help="output folder")
+    p.add_argument("--scenario", default=None, help="train in a scenario (disturbances, parameter overrides)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_train)
+
+    p = sub.add_parser("optimize", help="optimise the N-CPG with PSO on the env's objective")
+    p.add_argument("--method", default="pso", help="pso")
+    p.add_argument("--budget", type=int, default=1800,
+                   help="objective evaluations, each as many periods as an env step (default: 60 x 30, a DQN run)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="out/pso", help="output folder")
+    p.add_argument("--scenario", default=None)
+    p.set_defaults(func=_optimize)
+
+    p = sub.add_parser("run", help="co-simulate a scenario file: trace.mcap, summary.json, plots")
+    p.add_argument("scenario", help="scenario file (TOML), e.g. scenarios/calm.toml")
+    p.add_argument("--out", default=None, help="output folder (default: out/<scenario>)")
+    p.add_argument("--duration", type=float, default=None, help="simulated time (s), overrides the file")
+    p.add_argument("--no-trace", action="store_true", help="do not write trace.mcap")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run)
+
+    p = sub.add_parser("trace", help="MCAP traces: info, csv (one topic), plot")
+    p.add_argument("action", choices=["info", "csv", "plot"])
+    p.add_argument("file", help="trace.mcap")
+    p.add_argument("--topic", default=None, help="csv: the topic, e.g. /head/state")
+    p.add_argument("--out", default=None, help="csv: output file (default stdout); plot: folder")
+    p.set_defaults(func=_trace)
+
+    p = sub.add_parser("export-ssp", help="write the NCPG + Pike system as an SSP file (fmpy.ssp.simulate_ssp runs it)")
+    p.add_argument("out", help="the .ssp file to write")
+    p.add_argument("--scenario", default=None, help="take FMUs, parameters and CPG start values from a scenario")
+    p.set_defaults(func=_export_ssp)
     return ap
 
 

@@ -1,0 +1,239 @@
+"""Disturbances: water currents and actuator faults as functions of time, and the hook
+that applies them to a `PikeSystem` between steps.
+
+Every disturbance has an envelope: 0 before `start`, rising linearly to 1 over `ramp`
+seconds (ramp = 0: a step), 1 until `end` (None: for ever), then falling back to 0 over
+`ramp`.  Currents are world-frame velocities (m/s); each kind returns the current and
+its first and second time derivatives, so that the pike (which interpolates its inputs)
+sees the current's variation inside a communication step.  Everything is a pure
+function of time (turbulence included: a seeded Ornstein-Uhlenbeck path on a fixed
+knot grid, interpolated linearly), so a snapshot/restore or another communication step
+sees the same disturbance.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+JOINTS = 4
+
+
+@dataclass
+class Envelope:
+    start: float = 0.0
+    ramp: float = 0.0
+    end: float | None = None
+
+    def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Envelope value and its time derivative at times t (right derivative at corners)."""
+        t = np.asarray(t, float)
+        if self.ramp > 0:
+            up = np.clip((t - self.start) / self.ramp, 0.0, 1.0)
+            dup = np.where((t >= self.start) & (t < self.start + self.ramp), 1.0 / self.ramp, 0.0)
+        else:
+            up = (t >= self.start).astype(float)
+            dup = np.zeros_like(t)
+        if self.end is None:
+            return up, dup
+        if self.ramp > 0:
+            down = 1.0 - np.clip((t - self.end) / self.ramp, 0.0, 1.0)
+            ddown = np.where((t >= self.end) & (t < self.end + self.ramp), -1.0 / self.ramp, 0.0)
+        else:
+            down = (t < self.end).astype(float)
+            ddown = np.zeros_like(t)
+        return up * down, dup * down + up * ddown
+
+    def boundaries(self) -> list[float]:
+        b = [self.start, self.start + self.ramp]
+        if self.end is not None:
+            b += [self.end, self.end + self.ramp]
+        return b
+
+
+@dataclass
+class Current:
+    """A disturbance that adds a world-frame current."""
+
+    envelope: Envelope
+    kind: str = "current"
+
+    def profile(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Shape before the envelope: value, d/dt, d2/dt2, each (n, 2)."""
+        raise NotImplementedError
+
+    def current(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Current (n, 2) with first and second derivatives at times t."""
+        c, dc, ddc = self.profile(t)
+        e, de = self.envelope(t)
+        e, de = e[:, None], de[:, None]
+        # the envelope is piecewise linear: its second derivative is zero between corners
+        return e * c, de * c + e * dc, 2 * de * dc + e * ddc
+
+
+@dataclass
+class UniformCurrent(Current):
+    """A steady uniform current `velocity` = (vx, vy) m/s in the world frame."""
+
+    velocity: tuple[float, float] = (0.0, 0.0)
+    kind: str = "current"
+
+    def profile(self, t):
+        n = len(t)
+        return np.tile(np.asarray(self.velocity, float), (n, 1)), np.zeros((n, 2)), np.zeros((n, 2))
+
+
+@dataclass
+class CrossCurrent(Current):
+    """A current of `speed` m/s across the fish's initial heading `heading` (rad),
+    positive to port (to the fish's left)."""
+
+    speed: float = 0.0
+    heading: float = 0.0
+    kind: str = "cross_current"
+
+    def profile(self, t):
+        v = (-self.speed * math.sin(self.heading), self.speed * math.cos(self.heading))
+        return UniformCurrent(self.envelope, velocity=v).profile(t)
+
+
+@dataclass
+class Gust(Current):
+    """Sinusoidal gusts: `amplitude` (ax, ay) m/s at `frequency` Hz, phase `phase` rad."""
+
+    amplitude: tuple[float, float] = (0.0, 0.0)
+    frequency: float = 0.5
+    phase: float = 0.0
+    kind: str = "gust"
+
+    def profile(self, t):
+        w = 2 * math.pi * self.frequency
+        a = np.asarray(self.amplitude, float)[None, :]
+        arg = (w * np.asarray(t) + self.phase)[:, None]
+        return a * np.sin(arg), a * w * np.cos(arg), -a * w * w * np.sin(arg)
+
+
+@dataclass
+class Turbulence(Current):
+    """Seeded Ornstein-Uhlenbeck current, independent in x and y: stationary standard
+    deviation `sigma` m/s, correlation time `correlation_time` s, plus a `mean` (m/s).
+
+    The path is drawn exactly (the OU transition density) on knots `resolution` s apart,
+    from t = 0, in blocks, and interpolated linearly: a pure function of time and seed.
+    """
+
+    sigma: float = 0.05
+    correlation_time: float = 1.0
+    seed: int = 0
+    resolution: float = 0.01
+    mean: tuple[float, float] = (0.0, 0.0)
+    kind: str = "turbulence"
+    _knots: np.ndarray = field(default=None, init=False, repr=False)
+    _rng: np.random.Generator = field(default=None, init=False, repr=False)
+
+    BLOCK = 4096
+
+    def _extend(self, n_knots: int) -> None:
+        if self._knots is None:
+            self._rng = np.random.default_rng(self.seed)
+            self._knots = self.sigma * self._rng.standard_normal((1, 2))  # stationary start
+        a = math.exp(-self.resolution / self.correlation_time)
+        s = self.sigma * math.sqrt(1.0 - a * a)
+        while len(self._knots) < n_knots:
+            z = self._rng.standard_normal((self.BLOCK, 2))
+            block = np.empty((self.BLOCK, 2))
+            x = self._knots[-1]
+            for i in range(self.BLOCK):
+                x = a * x + s * z[i]
+                block[i] = x
+            self._knots = np.vstack([self._knots, block])
+
+    def profile(self, t):
+        t = np.maximum(np.asarray(t, float), 0.0)
+        pos = t / self.resolution
+        i = np.floor(pos + 1e-9).astype(int)
+        self._extend(int(i.max()) + 2)
+        frac = (pos - i)[:, None]
+        k0, k1 = self._knots[i], self._knots[i + 1]
+        mean = np.asarray(self.mean, float)[None, :]
+        return mean + k0 + frac * (k1 - k0), (k1 - k0) / self.resolution, np.zeros((len(t), 2))
+
+
+@dataclass
+class ActuatorFault:
+    """Joint `joint` (1..4) reaches only `efficiency` (0..1) of its commanded amplitude."""
+
+    envelope: Envelope
+    joint: int = 4
+    efficiency: float = 0.5
+    kind: str = "actuator_fault"
+
+    def factors(self, t: np.ndarray) -> np.ndarray:
+        e, _ = self.envelope(t)
+        f = np.ones((len(t), JOINTS))
+        f[:, self.joint - 1] = 1.0 - e * (1.0 - self.efficiency)
+        return f
+
+
+class Disturbances:
+    """A set of disturbances: the current and the joint efficiencies at any time."""
+
+    def __init__(self, items: Sequence[Current | ActuatorFault] = ()):
+        self.items = list(items)
+        self.currents = [d for d in self.items if isinstance(d, Current)]
+        self.faults = [d for d in self.items if isinstance(d, ActuatorFault)]
+
+    def __bool__(self) -> bool:
+        return bool(self.items)
+
+    def current(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = np.atleast_1d(np.asarray(t, float))
+        c, dc, ddc = np.zeros((len(t), 2)), np.zeros((len(t), 2)), np.zeros((len(t), 2))
+        for d in self.currents:
+            a, b, e = d.current(t)
+            c += a
+            dc += b
+            ddc += e
+        return c, dc, ddc
+
+    def efficiency(self, t) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, float))
+        f = np.ones((len(t), JOINTS))
+        for d in self.faults:
+            f *= d.factors(t)
+        return f
+
+    def phase_boundaries(self, duration: float) -> list[float]:
+        """Times at which a disturbance starts, ends a ramp or ends, inside (0, duration)."""
+        b = sorted({round(x, 9) for d in self.items for x in d.envelope.boundaries() if 0 < x < duration})
+        return b
+
+    def attach(self, system, block: int = 1000):
+        """Apply these disturbances to `system` from its current time on, between every
+        step (values for the step about to start).  Returns the hook handle, or None if
+        there is nothing to apply."""
+        if not self.items:
+            return None
+        h = system.comm_step
+        port = system.current_port
+        state = {"k0": None, "c": None}
+
+        def fill(k: int) -> None:
+            t = system.master.start_time + (k + np.arange(block)) * h
+            c, dc, ddc = self.current(t)
+            state.update(k0=k, c=c, dc=dc, ddc=ddc, eff=self.efficiency(t) if self.faults else None)
+
+        def apply(_system=None) -> None:
+            k = system.master.step_index
+            if state["k0"] is None or not (state["k0"] <= k < state["k0"] + block):
+                fill(k)
+            j = k - state["k0"]
+            if self.currents:
+                port.set(state["c"][j], state["dc"][j], state["ddc"][j])
+            if self.faults:
+                system.set_actuator_efficiency(state["eff"][j])
+
+        apply()
+        return system.add_hook(apply, every=1)

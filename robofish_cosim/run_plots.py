@@ -1,0 +1,76 @@
+"""PNG plots of a run (from arrays, or from a trace): trajectory, speeds, current, power."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def write_run_plots(out_dir: Path, t: np.ndarray, sig: dict[str, np.ndarray], title: str = "",
+                    boundaries: list[float] = ()) -> list[Path]:
+    """`sig` holds x, y, u, v, power, current_x, current_y, theta (n x 4) over times t."""
+    plt = _plt()
+    out_dir = Path(out_dir)
+    paths = []
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    ax.plot(sig["x"], sig["y"], lw=1.0, label="head")
+    if "com_x" in sig:
+        ax.plot(sig["com_x"], sig["com_y"], lw=0.8, alpha=0.7, label="centre of mass")
+    ax.plot(sig["x"][:1], sig["y"][:1], "go", label="start")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"{title}: trajectory")
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    paths.append(out_dir / "trajectory.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+
+    n = 4 if "theta" in sig else 3
+    fig, axes = plt.subplots(n, 1, figsize=(8, 2.2 * n), sharex=True)
+    axes[0].plot(t, sig["u"], lw=0.8, label="u (forward)")
+    axes[0].plot(t, sig["v"], lw=0.8, label="v (lateral)")
+    axes[0].set_ylabel("head velocity (m/s)")
+    axes[1].plot(t, sig["current_x"], lw=0.8, label="current x")
+    axes[1].plot(t, sig["current_y"], lw=0.8, label="current y")
+    axes[1].set_ylabel("current (m/s)")
+    axes[2].plot(t, sig["power"], lw=0.6, color="C3", label="motor power")
+    axes[2].set_ylabel("power (W)")
+    if n == 4:
+        for j in range(sig["theta"].shape[1]):
+            axes[3].plot(t, np.rad2deg(sig["theta"][:, j]), lw=0.6, label=f"theta {j + 1}")
+        axes[3].set_ylabel("joint angle (deg)")
+    for a in axes:
+        for b in boundaries:
+            a.axvline(b, color="k", lw=0.5, ls=":")
+        a.legend(loc="upper right", fontsize=7, ncol=4)
+    axes[-1].set_xlabel("t (s)")
+    axes[0].set_title(f"{title}: speeds, current, power")
+    fig.tight_layout()
+    paths.append(out_dir / "signals.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+    return paths
+
+
+def plot_trace(path: str | Path, out_dir: str | Path) -> list[Path]:
+    """Plots of a trace file (robofish trace plot)."""
+    from .trace import read_trace
+    tr = read_trace(path)
+    pose, head, cur, forces, joints = (tr.table(t) for t in ("/world/pose", "/head/state", "/current", "/forces", "/joints"))
+    sig = {"x": pose["x"], "y": pose["y"], "com_x": pose["com_x"], "com_y": pose["com_y"], "u": head["u"],
+           "v": head["v"], "current_x": cur["current_x"], "current_y": cur["current_y"], "power": forces["power"],
+           "theta": joints["theta"]}
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    name = tr.metadata.get("scenario", {}).get("name", Path(path).stem)
+    return write_run_plots(out, head["t"], sig, name)

@@ -1,0 +1,408 @@
+"""Scenario files (TOML): what to simulate.  Loading validates everything; a bad file
+gets a `ScenarioError` naming the file, the key, the value and what was expected.
+
+    name = "calm"                       # required
+    description = "..."
+    duration = 20.0                     # s, required
+    comm_step = 0.01                    # s (default: robofish_cosim.system.DEFAULT_COMM_STEP)
+    scheme = "gauss-seidel"             # or "jacobi"
+    input_derivatives = true
+
+    [fmus]                              # optional; paths relative to this file
+    pike = "../fmus/Pike.fmu"           # default: the built FMUs
+    ncpg = "../fmus/NCPG.fmu"
+
+    [parameters.pike]                   # FMU parameter overrides, checked against the FMU
+    rho = 1000.0
+    [parameters.ncpg]
+    alpha = 20.0
+
+    [cpg]                               # start command (default: the paper's initial one)
+    amplitudes_deg = [10, 15, 20, 25]
+    phase_lags_deg = [30, 15, 15]
+    frequency = 1.0                     # Hz
+    offsets_deg = [0, 0, 0, 0]
+    [[cpg.schedule]]                    # optional changes, any subset of the four keys
+    time = 4.0
+    frequency = 0.8
+
+    [controller]
+    type = "fixed"                      # "agent" (issue 5) is reserved: see controllers.py
+
+    [[disturbance]]                     # any number; kinds and keys: DISTURBANCE_KEYS
+    type = "current"
+    velocity = [-0.1, 0.0]              # m/s, world frame
+    start = 10.0                        # s
+    ramp = 0.0                          # s (0: a step)
+    end = 30.0                          # s, optional
+
+    [trace]
+    decimation = 1                      # write every n-th communication step
+    [summary]
+    settle_periods = 2.0                # periods skipped after each phase boundary
+"""
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+from .disturbances import (ActuatorFault, CrossCurrent, Disturbances, Envelope, Gust, Turbulence,
+                           UniformCurrent)
+from .ncpg import PAPER_AMPLITUDES_DEG, PAPER_FREQUENCY_HZ, PAPER_PHASE_LAGS_DEG
+from .system import DEFAULT_COMM_STEP, CPGCommand
+
+FMU_NAMES = ("pike", "ncpg")
+FMU_MODELS = {"pike": "Pike", "ncpg": "NCPG"}
+CONTROLLER_TYPES = ("fixed", "agent")
+MAX_DEG = 60.0
+
+
+class ScenarioError(ValueError):
+    """A scenario file is wrong: the message names the file, the key, the value and what was expected."""
+
+
+@dataclass
+class ScheduledChange:
+    time: float
+    changes: dict[str, Any]  # CPGCommand field name -> value
+
+
+@dataclass
+class ControllerSpec:
+    type: str = "fixed"
+    options: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Scenario:
+    name: str
+    duration: float
+    source: str = "<memory>"
+    description: str = ""
+    comm_step: float = DEFAULT_COMM_STEP
+    scheme: str = "gauss-seidel"
+    input_derivatives: bool = True
+    fmus: dict[str, Path | None] = field(default_factory=lambda: {"pike": None, "ncpg": None})
+    parameters: dict[str, dict[str, float]] = field(default_factory=lambda: {"pike": {}, "ncpg": {}})
+    cpg: CPGCommand = field(default_factory=CPGCommand)
+    schedule: list[ScheduledChange] = field(default_factory=list)
+    controller: ControllerSpec = field(default_factory=ControllerSpec)
+    disturbances: Disturbances = field(default_factory=Disturbances)
+    disturbance_specs: list[dict] = field(default_factory=list)
+    decimation: int = 1
+    settle_periods: float = 2.0
+    text: str = ""
+
+    def settings(self) -> dict:
+        """The run's settings as plain data (summary.json, trace metadata)."""
+        return {"name": self.name, "source": self.source, "description": self.description,
+                "duration": self.duration, "comm_step": self.comm_step, "scheme": self.scheme,
+                "input_derivatives": self.input_derivatives,
+                "fmus": {k: str(v) if v else "default" for k, v in self.fmus.items()},
+                "parameters": self.parameters, "cpg": self.cpg.as_dict(),
+                "schedule": [{"time": s.time, **s.changes} for s in self.schedule],
+                "controller": {"type": self.controller.type, **self.controller.options},
+                "disturbances": self.disturbance_specs, "decimation": self.decimation,
+                "settle_periods": self.settle_periods}
+
+
+# ---------------------------------------------------------------------- checking helpers
+
+class _Ctx:
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, key: str, value: Any, expected: str) -> None:
+        raise ScenarioError(f"{self.source}: {key} = {_show(value)}: expected {expected}")
+
+    def table(self, key: str, value: Any, allowed: Mapping[str, str] | None) -> dict:
+        if not isinstance(value, dict):
+            self.fail(key, value, "a table")
+        if allowed is not None:
+            for k in value:
+                if k not in allowed:
+                    self.fail(f"{key}.{k}" if key else k, value[k],
+                              f"a known key{' of [' + key + ']' if key else ''} (unknown key '{k}'; "
+                              f"allowed: {', '.join(allowed)})")
+        return value
+
+    def number(self, key: str, value: Any, lo: float | None = None, hi: float | None = None,
+               lo_open: bool = False, what: str = "") -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            self.fail(key, value, f"a finite number{_range(lo, hi, lo_open)}{what}")
+        v = float(value)
+        if (lo is not None and (v < lo or (lo_open and v == lo))) or (hi is not None and v > hi):
+            self.fail(key, value, f"a number{_range(lo, hi, lo_open)}{what}")
+        return v
+
+    def integer(self, key: str, value: Any, lo: int | None = None, hi: int | None = None) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            self.fail(key, value, f"a whole number{_range(lo, hi, False)}")
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            self.fail(key, value, f"a whole number{_range(lo, hi, False)}")
+        return int(value)
+
+    def boolean(self, key: str, value: Any) -> bool:
+        if not isinstance(value, bool):
+            self.fail(key, value, "true or false")
+        return value
+
+    def string(self, key: str, value: Any, choices: tuple[str, ...] | None = None) -> str:
+        if not isinstance(value, str) or (choices is not None and value not in choices):
+            self.fail(key, value, f"one of {', '.join(repr(c) for c in choices)}" if choices else "a string")
+        return value
+
+    def vector(self, key: str, value: Any, n: int, lo=None, hi=None, what: str = "") -> tuple[float, ...]:
+        if not isinstance(value, list) or len(value) != n:
+            self.fail(key, value, f"a list of {n} numbers{_range(lo, hi, False)}{what}")
+        return tuple(self.number(f"{key}[{i}]", v, lo, hi, what=what) for i, v in enumerate(value))
+
+
+def _show(value: Any) -> str:
+    s = repr(value)
+    return s if len(s) <= 80 else s[:77] + "..."
+
+
+def _range(lo, hi, lo_open) -> str:
+    if lo is not None and hi is not None:
+        return f" in {'(' if lo_open else '['}{lo:g}, {hi:g}]"
+    if lo is not None:
+        return f" {'>' if lo_open else '>='} {lo:g}"
+    if hi is not None:
+        return f" <= {hi:g}"
+    return ""
+
+
+# ---------------------------------------------------------------------- the schema
+
+TOP_KEYS = {"name": "str", "description": "str", "duration": "s", "comm_step": "s", "scheme": "str",
+            "input_derivatives": "bool", "fmus": "table", "parameters": "table", "cpg": "table",
+            "controller": "table", "disturbance": "array of tables", "trace": "table", "summary": "table"}
+CPG_KEYS = {"amplitudes_deg": "", "phase_lags_deg": "", "frequency": "", "offsets_deg": "", "schedule": ""}
+ENVELOPE_KEYS = {"type": "", "start": "", "ramp": "", "end": "", "label": ""}
+DISTURBANCE_KEYS = {
+    "current": {**ENVELOPE_KEYS, "velocity": "[vx, vy] m/s, world frame"},
+    "cross_current": {**ENVELOPE_KEYS, "speed": "m/s across the initial heading, + to port"},
+    "gust": {**ENVELOPE_KEYS, "amplitude": "[ax, ay] m/s", "frequency": "Hz", "phase_deg": "deg"},
+    "turbulence": {**ENVELOPE_KEYS, "sigma": "m/s", "correlation_time": "s", "seed": "int",
+                   "resolution": "s", "mean": "[mx, my] m/s"},
+    "actuator_fault": {**ENVELOPE_KEYS, "joint": "1..4", "efficiency": "0..1"},
+}
+MAX_CURRENT = 2.0  # m/s: the pike accepts up to 5, anything near it is a typo
+
+
+def _cpg_values(ctx: _Ctx, key: str, tbl: dict, defaults: CPGCommand | None) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    if "amplitudes_deg" in tbl:
+        out["amplitudes_deg"] = ctx.vector(f"{key}.amplitudes_deg", tbl["amplitudes_deg"], 4, 0.0, MAX_DEG, " (deg)")
+    if "phase_lags_deg" in tbl:
+        out["phase_lags_deg"] = ctx.vector(f"{key}.phase_lags_deg", tbl["phase_lags_deg"], 3, 0.0, MAX_DEG, " (deg)")
+    if "frequency" in tbl:
+        out["frequency"] = ctx.number(f"{key}.frequency", tbl["frequency"], 0.0, 10.0, lo_open=True, what=" (Hz)")
+    if "offsets_deg" in tbl:
+        out["offsets_deg"] = ctx.vector(f"{key}.offsets_deg", tbl["offsets_deg"], 4, -30.0, 30.0, " (deg)")
+    return out
+
+
+def _fmu_variables(ctx: _Ctx, which: str, path: Path | None):
+    from fmpy import read_model_description
+    if path is None:
+        from .paths import fmu_path
+        path = fmu_path(FMU_MODELS[which])
+    try:
+        md = read_model_description(str(path))
+    except Exception as e:  # not an FMU
+        ctx.fail(f"fmus.{which}", str(path), f"an FMI 2.0 FMU file ({e})")
+    return {v.name: v for v in md.modelVariables}
+
+
+def _parameters(ctx: _Ctx, tbl: Any, fmus: dict[str, Path | None]) -> dict[str, dict[str, float]]:
+    tbl = ctx.table("parameters", tbl, {n: "" for n in FMU_NAMES})
+    out: dict[str, dict[str, float]] = {"pike": {}, "ncpg": {}}
+    for which, params in tbl.items():
+        params = ctx.table(f"parameters.{which}", params, None)
+        if not params:
+            continue
+        variables = _fmu_variables(ctx, which, fmus[which])
+        for name, value in params.items():
+            key = f"parameters.{which}.{name}"
+            v = variables.get(name)
+            if v is None:
+                params_ = [n for n in variables if variables[n].causality == "parameter"]
+                close = sorted(n for n in params_ if n.split("[")[0] == name.split("[")[0]) or \
+                    difflib.get_close_matches(name, params_, n=3)
+                ctx.fail(key, value, f"a parameter of {FMU_MODELS[which]}.fmu"
+                         + (f" (did you mean {', '.join(close[:4])}?)" if close
+                            else " (quote indexed names: \"link_mass[1]\")"))
+            if v.causality != "parameter":
+                ctx.fail(key, value, f"a parameter ('{name}' is a{'n' if v.causality[0] in 'aeio' else ''} "
+                         f"{v.causality}; CPG inputs go in [cpg])")
+            if v.type == "Boolean":
+                out[which][name] = ctx.boolean(key, value)
+                continue
+            lo = float(v.min) if v.min is not None else None
+            hi = float(v.max) if v.max is not None else None
+            unit = f" ({v.unit})" if v.unit else ""
+            if v.type == "Integer":
+                out[which][name] = ctx.integer(key, value, None if lo is None else int(lo), None if hi is None else int(hi))
+            else:
+                out[which][name] = ctx.number(key, value, lo, hi, what=unit)
+    return out
+
+
+def _disturbance(ctx: _Ctx, i: int, tbl: Any, heading: float) -> tuple[Any, dict]:
+    key = f"disturbance[{i}]"
+    if not isinstance(tbl, dict):
+        ctx.fail(key, tbl, "a table ([[disturbance]])")
+    kind = ctx.string(f"{key}.type", tbl.get("type"), tuple(DISTURBANCE_KEYS))
+    ctx.table(key, tbl, DISTURBANCE_KEYS[kind])
+    start = ctx.number(f"{key}.start", tbl.get("start", 0.0), 0.0, what=" (s)")
+    ramp = ctx.number(f"{key}.ramp", tbl.get("ramp", 0.0), 0.0, what=" (s)")
+    end = None
+    if "end" in tbl:
+        end = ctx.number(f"{key}.end", tbl["end"], start + ramp, what=f" (s, after start + ramp = {start + ramp:g})")
+    if "label" in tbl:
+        ctx.string(f"{key}.label", tbl["label"])
+    env = Envelope(start, ramp, end)
+
+    def req(name: str):
+        if name not in tbl:
+            ctx.fail(f"{key}.{name}", "(missing)", f"a value for '{name}' ({DISTURBANCE_KEYS[kind][name]})")
+        return tbl[name]
+
+    if kind == "current":
+        d = UniformCurrent(env, velocity=ctx.vector(f"{key}.velocity", req("velocity"), 2, -MAX_CURRENT, MAX_CURRENT, " (m/s)"))
+    elif kind == "cross_current":
+        d = CrossCurrent(env, speed=ctx.number(f"{key}.speed", req("speed"), -MAX_CURRENT, MAX_CURRENT, what=" (m/s)"),
+                         heading=heading)
+    elif kind == "gust":
+        d = Gust(env, amplitude=ctx.vector(f"{key}.amplitude", req("amplitude"), 2, -MAX_CURRENT, MAX_CURRENT, " (m/s)"),
+                 frequency=ctx.number(f"{key}.frequency", req("frequency"), 0.0, 20.0, lo_open=True, what=" (Hz)"),
+                 phase=math.radians(ctx.number(f"{key}.phase_deg", tbl.get("phase_deg", 0.0), -360.0, 360.0, what=" (deg)")))
+    elif kind == "turbulence":
+        d = Turbulence(env, sigma=ctx.number(f"{key}.sigma", req("sigma"), 0.0, 1.0, what=" (m/s)"),
+                       correlation_time=ctx.number(f"{key}.correlation_time", req("correlation_time"), 0.0, 1000.0,
+                                                   lo_open=True, what=" (s)"),
+                       seed=ctx.integer(f"{key}.seed", req("seed"), 0, 2**63 - 1),
+                       resolution=ctx.number(f"{key}.resolution", tbl.get("resolution", 0.01), 1e-4, 1.0, what=" (s)"),
+                       mean=ctx.vector(f"{key}.mean", tbl.get("mean", [0.0, 0.0]), 2, -MAX_CURRENT, MAX_CURRENT, " (m/s)"))
+    else:
+        d = ActuatorFault(env, joint=ctx.integer(f"{key}.joint", req("joint"), 1, 4),
+                          efficiency=ctx.number(f"{key}.efficiency", req("efficiency"), 0.0, 1.0))
+    return d, dict(tbl)
+
+
+def parse_scenario(doc: Any, source: str = "<memory>", base_dir: Path | None = None, text: str = "") -> Scenario:
+    """Validate a scenario given as a dict (as TOML parses it)."""
+    ctx = _Ctx(source)
+    ctx.table("", doc, TOP_KEYS)
+    if "name" not in doc:
+        ctx.fail("name", "(missing)", "a scenario name (string)")
+    if "duration" not in doc:
+        ctx.fail("duration", "(missing)", "the simulated time in s (a number > 0)")
+    sc = Scenario(name=ctx.string("name", doc["name"]),
+                  duration=ctx.number("duration", doc["duration"], 0.0, 1e6, lo_open=True, what=" (s)"),
+                  source=source, text=text)
+    sc.description = ctx.string("description", doc.get("description", ""))
+    sc.comm_step = ctx.number("comm_step", doc.get("comm_step", DEFAULT_COMM_STEP), 0.0, 1.0, lo_open=True, what=" (s)")
+    sc.scheme = ctx.string("scheme", doc.get("scheme", "gauss-seidel"), ("gauss-seidel", "jacobi"))
+    sc.input_derivatives = ctx.boolean("input_derivatives", doc.get("input_derivatives", True))
+    if sc.duration < sc.comm_step:
+        ctx.fail("duration", doc["duration"], f"at least one communication step ({sc.comm_step:g} s)")
+
+    fm = ctx.table("fmus", doc.get("fmus", {}), {n: "" for n in FMU_NAMES})
+    for which in FMU_NAMES:
+        if which in fm:
+            p = Path(ctx.string(f"fmus.{which}", fm[which]))
+            if not p.is_absolute() and base_dir is not None:
+                p = base_dir / p
+            if not p.is_file():
+                ctx.fail(f"fmus.{which}", fm[which], f"an existing .fmu file (no file at {p})")
+            sc.fmus[which] = p
+    sc.parameters = _parameters(ctx, doc.get("parameters", {}), sc.fmus)
+    for which in FMU_NAMES:
+        dt = sc.parameters[which].get("dt")
+        if dt is not None:
+            r = sc.comm_step / dt
+            if abs(r - round(r)) > 1e-9 * max(1.0, r) or round(r) < 1:
+                ctx.fail("comm_step", sc.comm_step, f"a whole multiple of parameters.{which}.dt = {dt:g} s")
+    if abs(sc.comm_step / 1e-3 - round(sc.comm_step / 1e-3)) > 1e-9 * max(1.0, sc.comm_step / 1e-3) and not any(
+            "dt" in sc.parameters[w] for w in FMU_NAMES):
+        ctx.fail("comm_step", sc.comm_step, "a whole multiple of the FMUs' internal step dt = 0.001 s")
+
+    cpg = ctx.table("cpg", doc.get("cpg", {}), CPG_KEYS)
+    start = _cpg_values(ctx, "cpg", cpg, None)
+    sc.cpg = CPGCommand(start.get("amplitudes_deg", PAPER_AMPLITUDES_DEG), start.get("phase_lags_deg", PAPER_PHASE_LAGS_DEG),
+                        start.get("frequency", PAPER_FREQUENCY_HZ), start.get("offsets_deg", (0.0,) * 4))
+    sched = cpg.get("schedule", [])
+    if not isinstance(sched, list):
+        ctx.fail("cpg.schedule", sched, "an array of tables ([[cpg.schedule]])")
+    last = -1.0
+    for i, ev in enumerate(sched):
+        key = f"cpg.schedule[{i}]"
+        ctx.table(key, ev, {"time": "", "amplitudes_deg": "", "phase_lags_deg": "", "frequency": "", "offsets_deg": ""})
+        if "time" not in ev:
+            ctx.fail(f"{key}.time", "(missing)", "the time of the change in s")
+        t = ctx.number(f"{key}.time", ev["time"], 0.0, sc.duration, what=f" (s, within the duration {sc.duration:g})")
+        if t < last:
+            ctx.fail(f"{key}.time", ev["time"], f"a time >= the previous change's ({last:g} s)")
+        last = t
+        changes = _cpg_values(ctx, key, ev, None)
+        if not changes:
+            ctx.fail(key, ev, "at least one of amplitudes_deg, phase_lags_deg, frequency, offsets_deg")
+        sc.schedule.append(ScheduledChange(t, changes))
+
+    ctl = ctx.table("controller", doc.get("controller", {"type": "fixed"}), {"type": "", "agent": "", "online_learning": ""})
+    ctype = ctx.string("controller.type", ctl.get("type", "fixed"), CONTROLLER_TYPES)
+    opts: dict[str, Any] = {}
+    if ctype == "fixed":
+        for k in ("agent", "online_learning"):
+            if k in ctl:
+                ctx.fail(f"controller.{k}", ctl[k], "nothing: only controller type 'agent' takes it")
+    else:
+        if "agent" in ctl:
+            p = Path(ctx.string("controller.agent", ctl["agent"]))
+            opts["agent"] = str(p if p.is_absolute() or base_dir is None else base_dir / p)
+        if "online_learning" in ctl:
+            opts["online_learning"] = ctx.boolean("controller.online_learning", ctl["online_learning"])
+    sc.controller = ControllerSpec(ctype, opts)
+
+    heading = float(sc.parameters["pike"].get("psi0", 0.0))
+    dist = doc.get("disturbance", [])
+    if not isinstance(dist, list):
+        ctx.fail("disturbance", dist, "an array of tables ([[disturbance]])")
+    items, specs = [], []
+    for i, d in enumerate(dist):
+        obj, spec = _disturbance(ctx, i, d, heading)
+        if obj.envelope.start >= sc.duration:
+            ctx.fail(f"disturbance[{i}].start", obj.envelope.start, f"a time before the end of the run ({sc.duration:g} s)")
+        items.append(obj)
+        specs.append(spec)
+    sc.disturbances = Disturbances(items)
+    sc.disturbance_specs = specs
+
+    tr = ctx.table("trace", doc.get("trace", {}), {"decimation": ""})
+    sc.decimation = ctx.integer("trace.decimation", tr.get("decimation", 1), 1, 10**6)
+    sm = ctx.table("summary", doc.get("summary", {}), {"settle_periods": ""})
+    sc.settle_periods = ctx.number("summary.settle_periods", sm.get("settle_periods", 2.0), 0.0, 100.0)
+    return sc
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file."""
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"{path}: no such scenario file")
+    try:
+        raw = path.read_bytes()
+        text = raw.decode("utf-8")
+        doc = tomllib.loads(text)
+    except UnicodeDecodeError as e:
+        raise ScenarioError(f"{path}: not UTF-8 text ({e})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+    return parse_scenario(doc, str(path), path.parent, text)

@@ -1,0 +1,70 @@
+"""Swimming metrics of a run, per disturbance phase (summary.json of `robofish run`).
+
+Phases are cut at t = 0, every disturbance's start / end-of-ramp / end, every scheduled
+CPG change, and the end of the run.  Inside a phase the first `settle_periods` swimming
+periods are skipped (the fish has not settled yet) unless that would leave less than one
+period.  Per phase:
+
+    mean_forward_speed        mean of u, the head's forward velocity (head frame), m/s
+    lateral_velocity_range    range max(v) - min(v) of the head's lateral velocity in each
+                              whole period of the window, averaged over the periods, m/s
+    mean_ground_velocity      mean (vx, vy) in the world frame, m/s
+    mean_power                mean total motor power, W
+    cost_of_transport         mean_power / (m g mean |(vx, vy)|), dimensionless
+    distance                  path length of the head over the whole phase, m
+    displacement              net (dx, dy) of the head over the whole phase, m
+"""
+from __future__ import annotations
+
+import numpy as np
+
+G = 9.81
+
+
+def _metrics(t, u, v, vx, vy, power, x, y, period: float, mass: float) -> dict:
+    if len(t) < 2:
+        return {}
+    dt = np.diff(t, prepend=t[0] - (t[1] - t[0]))
+    n_per = int(np.floor((t[-1] - t[0] + dt[0]) / period + 1e-9))
+    if n_per >= 1:
+        edges = t[0] - dt[0] + period * np.arange(n_per + 1)
+        ranges = [np.ptp(v[(t > a) & (t <= b)]) for a, b in zip(edges[:-1], edges[1:]) if np.any((t > a) & (t <= b))]
+        lat = float(np.mean(ranges))
+    else:
+        lat = float(np.ptp(v))
+    speed = np.hypot(vx, vy)
+    mean_speed = float(np.mean(speed))
+    mean_power = float(np.mean(power))
+    return {"mean_forward_speed": float(np.mean(u)), "lateral_velocity_range": lat,
+            "mean_ground_velocity": [float(np.mean(vx)), float(np.mean(vy))],
+            "mean_power": mean_power,
+            "cost_of_transport": mean_power / (mass * G * mean_speed) if mean_speed > 1e-9 else None,
+            "periods_measured": n_per}
+
+
+def phase_summary(t: np.ndarray, sig: dict[str, np.ndarray], frequency: np.ndarray, boundaries: list[float],
+                  duration: float, settle_periods: float, mass: float, label_at=None) -> list[dict]:
+    """Metrics per phase; `sig` holds arrays u, v, vx, vy, power, x, y over times `t`
+    (the first entry at t0 = 0, the initial state); `label_at(t)` names the phase."""
+    cuts = [0.0] + sorted(b for b in set(boundaries) if 0.0 < b < duration) + [duration]
+    out = []
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        inside = (t > a + 1e-12) & (t <= b + 1e-12)
+        if not np.any(inside):
+            continue
+        f = float(frequency[np.argmax(inside)])
+        period = 1.0 / f if f > 0 else b - a
+        settle = settle_periods * period
+        start = a + settle if b - (a + settle) >= period - 1e-9 else a
+        win = inside & (t > start + 1e-12)
+        m = _metrics(t[win], sig["u"][win], sig["v"][win], sig["vx"][win], sig["vy"][win], sig["power"][win],
+                     sig["x"][win], sig["y"][win], period, mass)
+        idx = np.where(inside)[0]
+        i0 = max(idx[0] - 1, 0)
+        xs, ys = sig["x"][i0:idx[-1] + 1], sig["y"][i0:idx[-1] + 1]
+        m.update({"start": a, "end": b, "measured_from": start, "settled": start > a,
+                  "label": label_at(0.5 * (a + b)) if label_at else "",
+                  "distance": float(np.sum(np.hypot(np.diff(xs), np.diff(ys)))),
+                  "displacement": [float(xs[-1] - xs[0]), float(ys[-1] - ys[0])]})
+        out.append(m)
+    return out

@@ -1,0 +1,274 @@
+"""The robotic pike swimming under its N-CPG: NCPG.fmu driving Pike.fmu on the master.
+
+    with PikeSystem() as fish:                      # builds both FMUs once
+        fish.set_cpg(amplitudes_deg=[10, 15, 20, 25], phase_lags_deg=[30, 15, 15], frequency=1.0)
+        fish.run_periods(5)                         # settle
+        swim = fish.run_periods(1)                  # measure: arrays over one period
+        print(swim.u.mean(), np.ptp(swim.v))
+        snap = fish.snapshot(); ...; fish.restore(snap)
+        fish.reset()                                # back to t = 0, same instances
+
+Coupling.  The NCPG's `theta[i]`, `dtheta[i]`, `ddtheta[i]` feed the pike's inputs of
+the same names; the pike expands the joint motion across a communication step from the
+values at the step's start.  The NCPG does not depend on the pike, so the pike must see
+the NCPG's values at t, not at t + h: in Gauss-Seidel order the pike steps first, which
+makes Gauss-Seidel and Jacobi identical for this system (tested).  `order=("ncpg",
+"pike")` hands the pike the NCPG's end-of-step values instead; docs/accuracy.md shows
+what that costs.  The water current (`current_x`, `current_y`, world frame) is an
+external input of the pike, passed with its time derivatives (the pike declares
+canInterpolateInputs).
+
+CPG commands.  `set_cpg` takes degrees and Hz and may be called between any two steps
+(the N-CPG keeps theta continuous).  The amplitude the NCPG receives is the commanded one
+times the actuator efficiency of that joint (1 by default, lowered by an actuator fault:
+the joint reaches only part of its commanded amplitude).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from .fmu import FMU
+from .master import GAUSS_SEIDEL, Master, Snapshot
+from .ncpg import PAPER_AMPLITUDES_DEG, PAPER_FREQUENCY_HZ, PAPER_PHASE_LAGS_DEG
+from .paths import fmu_path
+
+JOINTS = 4
+#: Default communication step (s); docs/accuracy.md says why.
+DEFAULT_COMM_STEP = 0.01
+JOINT_SIGNALS = [f"{v}[{i}]" for v in ("theta", "dtheta", "ddtheta") for i in range(1, JOINTS + 1)]
+PIKE_OUTPUTS = (["x", "y", "psi", "u", "v", "r", "vx", "vy", "com_x", "com_y"]
+                + [f"torque[{i}]" for i in range(1, JOINTS + 1)] + ["power", "thrust"])
+NCPG_OUTPUTS = JOINT_SIGNALS + [f"{v}[{i}]" for v in ("x", "y") for i in range(1, JOINTS + 1)]
+G = 9.81
+
+
+@dataclass
+class CPGCommand:
+    """N-CPG parameters as a controller commands them (degrees, Hz)."""
+
+    amplitudes_deg: tuple[float, ...] = PAPER_AMPLITUDES_DEG
+    phase_lags_deg: tuple[float, ...] = PAPER_PHASE_LAGS_DEG
+    frequency: float = PAPER_FREQUENCY_HZ
+    offsets_deg: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+
+    def as_dict(self) -> dict:
+        return {"amplitudes_deg": list(self.amplitudes_deg), "phase_lags_deg": list(self.phase_lags_deg),
+                "frequency": self.frequency, "offsets_deg": list(self.offsets_deg)}
+
+
+class Swim:
+    """Signals recorded over a run: `t` (s, end of each step) and one row per step.
+
+    Attributes by name: x, y, psi, u, v, r, vx, vy, com_x, com_y, power, thrust (1-D),
+    torque, theta, dtheta, ddtheta (n x 4), current (n x 2); `signal("pike.u")` for any
+    other recorded signal.
+    """
+
+    def __init__(self, t: np.ndarray, rows: np.ndarray, index: Mapping[str, int]):
+        self.t = t
+        self.rows = rows
+        self._index = index
+
+    def signal(self, ref: str) -> np.ndarray:
+        return self.rows[:, self._index[ref]]
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        if name.startswith("_"):
+            raise AttributeError(name)
+        idx = self.__dict__["_index"]
+        if f"pike.{name}" in idx:
+            return self.rows[:, idx[f"pike.{name}"]]
+        if name in ("torque", "theta", "dtheta", "ddtheta"):
+            src = "pike" if name == "torque" else "ncpg"
+            return self.rows[:, [idx[f"{src}.{name}[{i}]"] for i in range(1, JOINTS + 1)]]
+        if name == "current":
+            return self.rows[:, [idx["pike.current_x"], idx["pike.current_y"]]]
+        raise AttributeError(f"Swim has no signal '{name}'")
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def mean_forward_speed(self) -> float:
+        return float(np.mean(self.u))
+
+    def lateral_range(self) -> float:
+        return float(np.ptp(self.v))
+
+
+class PikeSystem:
+    """NCPG.fmu + Pike.fmu coupled on a `Master`; constructed once, reset or restored after.
+
+    Args:
+        comm_step: communication step (s), a multiple of both FMUs' `dt`.
+        scheme: "gauss-seidel" (default) or "jacobi".
+        order: Gauss-Seidel order; ("pike", "ncpg") hands the pike the CPG's values at
+            the start of each step (see the module docstring).
+        input_derivatives: pass the current's time derivatives to the pike.
+        pike_parameters, ncpg_parameters: FMU parameter overrides by variable name.
+        cpg: the CPG command at t = 0 (default: the paper's initial parameters).
+        pike_fmu, ncpg_fmu: FMU files (default: the built ones, built if missing).
+    """
+
+    def __init__(self, comm_step: float = DEFAULT_COMM_STEP, scheme: str = GAUSS_SEIDEL,
+                 order: Sequence[str] = ("pike", "ncpg"), input_derivatives: bool = True,
+                 pike_parameters: Mapping[str, float] | None = None,
+                 ncpg_parameters: Mapping[str, float] | None = None,
+                 cpg: CPGCommand | None = None,
+                 pike_fmu: str | Path | None = None, ncpg_fmu: str | Path | None = None):
+        self.pike_fmu_path = Path(pike_fmu) if pike_fmu else fmu_path("Pike")
+        self.ncpg_fmu_path = Path(ncpg_fmu) if ncpg_fmu else fmu_path("NCPG")
+        fmus = {"ncpg": FMU(self.ncpg_fmu_path, "ncpg"), "pike": FMU(self.pike_fmu_path, "pike")}
+        self.pike_parameters = dict(pike_parameters or {})
+        self.ncpg_parameters = dict(ncpg_parameters or {})
+        try:
+            self.master = Master(fmus, [(f"ncpg.{s}", f"pike.{s}") for s in JOINT_SIGNALS], comm_step,
+                                 scheme=scheme, order=order, input_derivatives=input_derivatives,
+                                 outputs={"pike": PIKE_OUTPUTS, "ncpg": NCPG_OUTPUTS},
+                                 parameters={"pike": self.pike_parameters, "ncpg": self.ncpg_parameters})
+        except Exception:
+            for f in fmus.values():
+                f.close()
+            raise
+        m = self.master
+        self.comm_step = m.step_size
+        self.guids = {n: f.guid for n, f in zip(m.names, m.fmus)}
+        self._cpg_port = m.input_port("ncpg", [f"amplitude[{i}]" for i in range(1, 5)]
+                                      + [f"phase_lag[{i}]" for i in range(1, 4)] + ["frequency"]
+                                      + [f"offset[{i}]" for i in range(1, 5)])
+        self._current_port = m.input_port("pike", ["current_x", "current_y"])
+        self.command = cpg or CPGCommand()
+        self.efficiency = np.ones(JOINTS)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+
+    def reset(self, cpg: CPGCommand | None = None) -> None:
+        """Back to t = 0 from rest (fmi2Reset + initialization, same instances), with `cpg`
+        (default: the command given at construction) and no current, full efficiency."""
+        if cpg is not None:
+            self.command = cpg
+        self.efficiency = np.ones(JOINTS)
+        self.master.parameters["ncpg"] = dict(self.ncpg_parameters, **self._ncpg_inputs())
+        if self.master.initialized:
+            self.master.reset()
+        else:
+            self.master.initialize()
+        self._initial_command = self.command
+
+    def snapshot(self) -> Snapshot:
+        """The whole system now; `restore` it any number of times, `free()` it when done."""
+        snap = self.master.snapshot()
+        snap.extra = (self.command, self.efficiency.copy())
+        return snap
+
+    def restore(self, snap: Snapshot) -> None:
+        self.master.restore(snap)
+        self.command, eff = snap.extra
+        self.efficiency = eff.copy()
+
+    @property
+    def time(self) -> float:
+        return self.master.time
+
+    # ------------------------------------------------------------------ inputs
+
+    def _ncpg_inputs(self) -> dict[str, float]:
+        c = self.command
+        a = np.deg2rad(np.asarray(c.amplitudes_deg, float)) * self.efficiency
+        out = {f"amplitude[{i + 1}]": float(a[i]) for i in range(JOINTS)}
+        out.update({f"phase_lag[{i + 1}]": float(np.deg2rad(x)) for i, x in enumerate(c.phase_lags_deg)})
+        out["frequency"] = float(c.frequency)
+        out.update({f"offset[{i + 1}]": float(np.deg2rad(x)) for i, x in enumerate(c.offsets_deg)})
+        return out
+
+    def set_cpg(self, amplitudes_deg: Sequence[float] | None = None, phase_lags_deg: Sequence[float] | None = None,
+                frequency: float | None = None, offsets_deg: Sequence[float] | None = None) -> None:
+        """Change the CPG command before the next step (None keeps a value)."""
+        c = self.command
+        new = CPGCommand(
+            tuple(float(x) for x in amplitudes_deg) if amplitudes_deg is not None else c.amplitudes_deg,
+            tuple(float(x) for x in phase_lags_deg) if phase_lags_deg is not None else c.phase_lags_deg,
+            float(frequency) if frequency is not None else c.frequency,
+            tuple(float(x) for x in offsets_deg) if offsets_deg is not None else c.offsets_deg)
+        for name, vals, n in (("amplitudes_deg", new.amplitudes_deg, 4), ("phase_lags_deg", new.phase_lags_deg, 3),
+                              ("offsets_deg", new.offsets_deg, 4)):
+            if len(vals) != n:
+                raise ValueError(f"{name} = {list(vals)}: expected {n} values")
+        self.command = new
+        self._send_cpg()
+
+    def set_actuator_efficiency(self, efficiency: Sequence[float]) -> None:
+        """Fraction (0..1) of its commanded amplitude that each joint reaches."""
+        eff = np.asarray(efficiency, float)
+        if eff.shape != (JOINTS,) or np.any(eff < 0) or np.any(eff > 1):
+            raise ValueError(f"efficiency = {efficiency}: expected {JOINTS} values in [0, 1]")
+        if not np.array_equal(eff, self.efficiency):
+            self.efficiency = eff
+            self._send_cpg()
+
+    def _send_cpg(self) -> None:
+        self._cpg_port.set(list(self._ncpg_inputs().values()))
+
+    def set_current(self, cx: float, cy: float, dcx: float = 0.0, dcy: float = 0.0,
+                    ddcx: float = 0.0, ddcy: float = 0.0) -> None:
+        """Water current (m/s, world frame) from now on, with its first and second time
+        derivatives (used across the next step when input derivatives are on)."""
+        self._current_port.set((cx, cy), (dcx, dcy), (ddcx, ddcy))
+
+    @property
+    def current_port(self):
+        """Fast handle for hooks: `current_port.set((cx, cy), (dcx, dcy), (ddcx, ddcy))`."""
+        return self._current_port
+
+    # ------------------------------------------------------------------ running
+
+    def steps_for(self, duration: float) -> int:
+        return int(round(duration / self.comm_step))
+
+    def run(self, duration: float | None = None, steps: int | None = None, record: bool = True) -> Swim | None:
+        """Advance by `duration` seconds (or `steps` steps); returns the recorded `Swim`."""
+        n = steps if steps is not None else self.steps_for(duration or 0.0)
+        if not record:
+            self.master.step(n)
+            return None
+        m = self.master
+        rows = np.empty((n, len(m.signals)))
+        k0 = m.step_index
+        m.step(n, record=rows)
+        t = m.start_time + (k0 + 1 + np.arange(n)) * m.step_size
+        return Swim(t, rows, m._index)
+
+    def run_periods(self, periods: float, record: bool = True) -> Swim | None:
+        """Advance by `periods` swimming periods of the current frequency."""
+        return self.run(periods / self.command.frequency, record=record)
+
+    def add_hook(self, fn, every: int = 1, first: int | None = None):
+        """`fn(system)` between steps (see Master.add_hook)."""
+        return self.master.add_hook(lambda _m: fn(self), every, first)
+
+    def remove_hook(self, handle) -> None:
+        self.master.remove_hook(handle)
+
+    # ------------------------------------------------------------------ facts
+
+    def fish_mass(self) -> float:
+        """Mass of the whole fish (kg), from the pike's parameters."""
+        pike = self.master.fmus[self.master.names.index("pike")]
+        val = lambda n: float(self.pike_parameters.get(n, pike.variables[n].start))  # noqa: E731
+        return val("head_mass") + sum(val(f"link_mass[{i}]") for i in range(1, JOINTS + 1))
+
+    def close(self) -> None:
+        self.master.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __getstate__(self):
+        raise TypeError("a PikeSystem holds FMU instances and cannot be pickled: build it inside each process")

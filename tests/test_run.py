@@ -1,0 +1,82 @@
+"""`robofish run`: outputs, summary contents, failures that keep what was computed."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from robofish_cosim import controllers
+from robofish_cosim.cli import main as cli
+from robofish_cosim.paths import SCENARIO_DIR
+from robofish_cosim.run import run_scenario
+from robofish_cosim.trace import read_trace
+
+
+def test_run_writes_trace_summary_and_plots(tmp_path):
+    assert cli(["run", str(SCENARIO_DIR / "head_on_current.toml"), "--out", str(tmp_path), "--duration", "14",
+                "--quiet"]) == 0
+    for f in ("trace.mcap", "summary.json", "trajectory.png", "signals.png"):
+        assert (tmp_path / f).stat().st_size > 1000, f
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["status"] == "complete" and s["comm_step"] == 0.01 and s["simulated_time"] == pytest.approx(14.0)
+    before, after = s["phases"]
+    assert before["end"] == 10.0 and after["label"] == "head-on step"
+    for key in ("mean_forward_speed", "lateral_velocity_range", "mean_power", "cost_of_transport", "distance"):
+        assert np.isfinite(before[key]) and np.isfinite(after[key]), key
+    assert after["mean_forward_speed"] < before["mean_forward_speed"] - 0.05  # the current slows the fish
+    assert before["cost_of_transport"] > 0
+    tr = read_trace(tmp_path / "trace.mcap")
+    assert tr.complete and len(tr.table("/head/state")["t"]) == 1401
+    assert json.loads(tr.metadata["scenario"]["settings"])["name"] == "head_on_current"
+    assert tr.table("/current")["current_x"][-1] == pytest.approx(-0.1)
+
+
+def test_schedule_changes_are_applied_and_logged(tmp_path):
+    res = run_scenario(SCENARIO_DIR / "fig5_sequence.toml", tmp_path, duration=8.0, progress=False, plots=False)
+    tr = read_trace(tmp_path / "trace.mcap")
+    ev = tr.table("/controller")
+    assert list(ev["source"]) == ["fixed", "schedule", "schedule"]
+    assert ev["t"][1] == pytest.approx(4.0) and ev["command"][1]["frequency"] == 0.7
+    cmd = tr.table("/cpg/command")
+    assert cmd["frequency"][cmd["t"] < 4.0 - 1e-9].max() == 1.0 and cmd["frequency"][-1] == 0.7
+    th = tr.table("/joints")["theta"]
+    assert np.max(np.abs(np.diff(th, axis=0))) < 0.05  # no jump in any joint angle at the changes
+    assert res.summary["phases"][1]["start"] == 4.0 and res.summary["phases"][2]["start"] == 7.0
+
+
+def test_no_trace_option(tmp_path):
+    assert cli(["run", str(SCENARIO_DIR / "calm.toml"), "--out", str(tmp_path), "--duration", "2", "--no-trace",
+                "--quiet"]) == 0
+    assert not (tmp_path / "trace.mcap").exists() and (tmp_path / "summary.json").exists()
+
+
+def test_agent_controller_slot_gives_a_clear_error_and_writes_nothing(tmp_path, capsys):
+    assert cli(["run", str(SCENARIO_DIR / "agent_online.toml"), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert "controller type 'agent' is not available yet" in capsys.readouterr().out
+    assert not (tmp_path / "o").exists()
+
+
+def test_bad_scenario_is_reported_not_raised(tmp_path, capsys):
+    p = tmp_path / "bad.toml"
+    p.write_text('name = "bad"\nduration = 5\ncomm_step = "fast"\n')
+    assert cli(["run", str(p), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    out = capsys.readouterr().out
+    assert "bad.toml: comm_step = 'fast': expected a finite number" in out
+
+
+def test_a_failing_run_keeps_its_trace_and_summary(tmp_path, monkeypatch):
+    class Exploding(controllers.FixedController):
+        def act(self, system, period):
+            if system.time > 2.5:
+                raise RuntimeError("controller exploded")
+
+    monkeypatch.setitem(controllers.CONTROLLERS, "fixed", Exploding)
+    with pytest.raises(RuntimeError, match="exploded"):
+        run_scenario(SCENARIO_DIR / "calm.toml", tmp_path, duration=10.0, progress=False, plots=False)
+    tr = read_trace(tmp_path / "trace.mcap")
+    assert tr.complete and tr.metadata["run_end"]["status"] == "failed"
+    assert "controller exploded" in tr.metadata["run_end"]["error"]
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["status"] == "failed" and s["simulated_time"] == pytest.approx(3.0)
+    assert tr.table("/head/state")["t"][-1] == pytest.approx(3.0)
