@@ -199,3 +199,16 @@ def test_wrong_state_and_step_are_refused(ncpg_fmu):
             f.do_step(0.0015)
         with pytest.raises(KeyError, match="no variable 'amplitude\\[5\\]'"):
             f.set({"amplitude[5]": 0.1})
+
+
+def test_cf_fit_reproduces_the_default_coefficients(ncpg_fmu):
+    """`robofish cpg fit-cf` gives the FMU's default CF slope (doc.md: c2 = 1.33, c0 = 0,
+    with c0 floored at 2 in the defaults), and the steady changes sit inside the bound."""
+    from fmpy import read_model_description
+    from robofish_cosim.cf_fit import fit
+    c0, c2, omegas, accs = fit()
+    start = {v.name: float(v.start) for v in read_model_description(str(ncpg_fmu)).modelVariables if v.name.startswith("cf_")}
+    assert c2 == pytest.approx(start["cf_c2"], rel=0.01)
+    assert c0 <= start["cf_c0"]
+    assert np.all(accs < start["cf_c0"] + start["cf_c2"] * omegas ** 2)
+    assert np.all(accs > 0.7 * (start["cf_c0"] + start["cf_c2"] * omegas ** 2) - start["cf_c0"])
