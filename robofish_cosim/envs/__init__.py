@@ -1,9 +1,11 @@
 """Gymnasium environments of RoboFish (registered on import of `robofish_cosim`)."""
-from .pike_ncpg import PikeNCPGEnv, action_meaning, feasible, reward_of
+from .pike_ncpg import (PikeNCPGEnv, action_meaning, apply_action, feasible, observation_of, reward_of,
+                        step_reward)
 
 ENV_ID = "RoboFish/PikeNCPG-v0"
 
-__all__ = ["ENV_ID", "PikeNCPGEnv", "action_meaning", "feasible", "reward_of", "register"]
+__all__ = ["ENV_ID", "PikeNCPGEnv", "action_meaning", "apply_action", "feasible", "observation_of", "reward_of",
+           "step_reward", "register"]
 
 
 def register() -> None:

@@ -12,6 +12,12 @@ from ..ncpg import PAPER_AMPLITUDES_DEG, PAPER_FREQUENCY_HZ, PAPER_PHASE_LAGS_DE
 MAX_DEG = 60.0
 N_ACTIONS = 15
 NO_OP = 14
+DEFAULT_STEP_DEG = 5.0
+DEFAULT_SETTLE_PERIODS = 2.0
+DEFAULT_MEASURE_PERIODS = 1.0
+DEFAULT_NEGATIVE_SPEED_PENALTY = -100.0
+OBS_LOW = np.array([0.0] * 7 + [-2.0], dtype=np.float32)
+OBS_HIGH = np.array([MAX_DEG] * 7 + [2.0], dtype=np.float32)
 
 
 def action_meaning(action: int) -> str:
@@ -33,6 +39,38 @@ def feasible(amplitudes: Sequence[float], lags: Sequence[float]) -> bool:
 def reward_of(mean_u: float, v_range: float, a: float = 200.0, b: float = 100.0) -> float:
     """Eq. 14: a * mean(u)^2 - b * range(v) (kinetic-energy reward, head-swing penalty)."""
     return a * mean_u ** 2 - b * v_range
+
+
+def step_reward(mean_u: float, v_range: float, a: float = 200.0, b: float = 100.0,
+                negative_speed_penalty: float = DEFAULT_NEGATIVE_SPEED_PENALTY) -> tuple[float, bool]:
+    """What a step pays for a measured period: (eq. 14 reward, False), or
+    (`negative_speed_penalty`, True) when the mean forward speed is negative (terminal)."""
+    if mean_u < 0:
+        return float(negative_speed_penalty), True
+    return float(reward_of(mean_u, v_range, a, b)), False
+
+
+def apply_action(amplitudes: Sequence[float], lags: Sequence[float], action: int,
+                 amplitude_step: float = DEFAULT_STEP_DEG,
+                 phase_step: float = DEFAULT_STEP_DEG) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The CPG parameters after `action` (see `PikeNCPGEnv`): (amplitudes, lags, violated).
+    An action that would break the prior knowledge (`feasible`) leaves them unchanged
+    and comes back with violated = True."""
+    new_a, new_p = np.array(amplitudes, float), np.array(lags, float)
+    if action < 8:
+        new_a[action // 2] += amplitude_step * (1 if action % 2 == 0 else -1)
+    elif action < NO_OP:
+        new_p[(action - 8) // 2] += phase_step * (1 if action % 2 == 0 else -1)
+    if not feasible(new_a, new_p):
+        return np.array(amplitudes, float), np.array(lags, float), True
+    return new_a, new_p, False
+
+
+def observation_of(amplitudes: Sequence[float], lags: Sequence[float], mean_u: float) -> np.ndarray:
+    """The env's observation: [4 amplitudes, 3 lags (deg), mean u (m/s)], float32, clipped
+    to the observation space."""
+    obs = np.concatenate([np.asarray(amplitudes, float), np.asarray(lags, float), [mean_u]]).astype(np.float32)
+    return np.clip(obs, OBS_LOW, OBS_HIGH)
 
 
 class PikeNCPGEnv(gym.Env):
@@ -107,9 +145,10 @@ class PikeNCPGEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, amplitude_step: float = 5.0, phase_step: float = 5.0, settle_periods: float = 2.0,
-                 measure_periods: float = 1.0, reward_a: float = 200.0, reward_b: float = 100.0,
-                 negative_speed_penalty: float = -100.0, reset_to: str = "best", warmup_periods: float = 20.0,
+    def __init__(self, amplitude_step: float = DEFAULT_STEP_DEG, phase_step: float = DEFAULT_STEP_DEG,
+                 settle_periods: float = DEFAULT_SETTLE_PERIODS, measure_periods: float = DEFAULT_MEASURE_PERIODS,
+                 reward_a: float = 200.0, reward_b: float = 100.0,
+                 negative_speed_penalty: float = DEFAULT_NEGATIVE_SPEED_PENALTY, reset_to: str = "best", warmup_periods: float = 20.0,
                  frequency: float = PAPER_FREQUENCY_HZ,
                  initial_amplitudes: Sequence[float] = PAPER_AMPLITUDES_DEG,
                  initial_phase_lags: Sequence[float] = PAPER_PHASE_LAGS_DEG,
@@ -140,9 +179,7 @@ class PikeNCPGEnv(gym.Env):
         self.pike_parameters = dict(pike_parameters or {})
         self.ncpg_parameters = dict(ncpg_parameters or {})
         self.comm_step = comm_step
-        high = np.array([MAX_DEG] * 7 + [2.0], dtype=np.float32)
-        low = np.array([0.0] * 7 + [-2.0], dtype=np.float32)
-        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.observation_space = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
         self.action_space = spaces.Discrete(N_ACTIONS)
         self._system = None
         self._initial = None          # (snapshot, observation, metrics) at the initial parameters
@@ -190,8 +227,7 @@ class PikeNCPGEnv(gym.Env):
         mean_u, v_range = float(np.mean(swim.u)), float(np.ptp(swim.v))
         metrics = {"mean_u": mean_u, "v_range": v_range, "mean_power": float(np.mean(swim.power)),
                    "reward": reward_of(mean_u, v_range, self.reward_a, self.reward_b)}
-        obs = np.concatenate([self.amplitudes, self.phase_lags, [mean_u]]).astype(np.float32)
-        return np.clip(obs, self.observation_space.low, self.observation_space.high), metrics
+        return observation_of(self.amplitudes, self.phase_lags, mean_u), metrics
 
     def _record_best(self, metrics: dict[str, float], obs: np.ndarray) -> None:
         if self.best_params is not None and metrics["reward"] <= self.best_params["reward"]:
@@ -245,18 +281,14 @@ class PikeNCPGEnv(gym.Env):
         if not self.action_space.contains(action):
             raise ValueError(f"action {action!r}: expected an integer in [0, {N_ACTIONS - 1}]")
         action = int(action)
-        amplitudes, lags = self.amplitudes.copy(), self.phase_lags.copy()
-        if action < 8:
-            amplitudes[action // 2] += self.amplitude_step * (1 if action % 2 == 0 else -1)
-        elif action < NO_OP:
-            lags[(action - 8) // 2] += self.phase_step * (1 if action % 2 == 0 else -1)
-        violated = not feasible(amplitudes, lags)
+        amplitudes, lags, violated = apply_action(self.amplitudes, self.phase_lags, action,
+                                                  self.amplitude_step, self.phase_step)
         if not violated:
             self.amplitudes, self.phase_lags = amplitudes, lags
             self._system.set_cpg(amplitudes_deg=self.amplitudes, phase_lags_deg=self.phase_lags)
         obs, metrics = self._measure()
-        terminated = metrics["mean_u"] < 0
-        reward = self.negative_speed_penalty if terminated else metrics["reward"]
+        reward, terminated = step_reward(metrics["mean_u"], metrics["v_range"], self.reward_a, self.reward_b,
+                                         self.negative_speed_penalty)
         if not terminated:
             self._record_best(metrics, obs)
         self._obs = obs
@@ -285,7 +317,8 @@ class PikeNCPGEnv(gym.Env):
                 _, metrics = self._measure()
             finally:
                 self.settle_periods = old
-            reward = self.negative_speed_penalty if metrics["mean_u"] < 0 else metrics["reward"]
+            reward, _ = step_reward(metrics["mean_u"], metrics["v_range"], self.reward_a, self.reward_b,
+                                    self.negative_speed_penalty)
         finally:
             self.amplitudes, self.phase_lags = saved
             self._system.restore(keep)
