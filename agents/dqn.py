@@ -172,17 +172,28 @@ class DQNConfig:
 
 @dataclass
 class OnlineConfig:
-    """Settings of online learning (issue 6): one continuous swim, no episodes.
+    """Settings of online learning (issue 6): one continuous swim, no episodes, greedy.
 
     Kept apart from the training settings: after a disturbance the best action values
     change, so the buffer only holds recent experience (it forgets the pre-disturbance
-    world) and each expensive real transition is replayed several times.
+    world) and each expensive real transition is replayed several times.  The defaults
+    are the ones measured in docs/adaptation.md (the plain alternative -- all layers,
+    the training gamma, lr 5e-4 -- did not beat the frozen agent there):
+
+    * ``trainable = "head"``: only the output layer learns.  An update of Q(s, a) then
+      leaves the values of every other action untouched, so actions not tried under the
+      new condition keep their (optimistic, pre-disturbance) values and the greedy agent
+      tries them in turn; updating all layers drags every action's value down together
+      and the greedy action never changes.
+    * ``gamma = 0``: the online target is the reward the action led to, so a tried
+      action's value drops to what it really paid at once instead of bootstrapping from
+      stale pre-disturbance values for tens of updates.
     """
 
-    learning_rate: float = 5e-4
-    """Adam learning rate of the online updates (a fresh optimiser)."""
+    learning_rate: float = 2e-3
+    """Adam learning rate of the online updates (a fresh optimiser over the trainable part)."""
     buffer_size: int = 200
-    """Online replay capacity: the last 200 decisions (periods) only."""
+    """Online replay capacity: the last 200 decisions (600 periods at every = 3) only."""
     batch_size: int = 32
     """Minibatch size (a batch may repeat transitions while the buffer is small)."""
     learning_starts: int = 8
@@ -191,8 +202,12 @@ class OnlineConfig:
     """Gradient steps per observed transition."""
     tau: float = 0.05
     """Soft (Polyak) target update after every online gradient step."""
-    gamma: float | None = None
-    """Discount; None = the training gamma."""
+    gamma: float | None = 0.0
+    """Discount of the online target; None = the training gamma."""
+    trainable: str = "head"
+    """What the online updates change: "all" layers, or the output "head" only (the last
+    nn.Linear: then an update of Q(s, a) leaves Q(., a') of every other action a' exactly
+    as it was)."""
     seed: int = 0
     """Seeds the minibatch sampling of the online buffer."""
 
@@ -332,9 +347,10 @@ class DQNAgent:
         """One optimiser step on the TD loss; returns the loss."""
         optimizer = optimizer or self.optimizer
         loss = self.td_loss(batch, self.config.gamma if gamma is None else gamma)
-        optimizer.zero_grad()
+        self.q.zero_grad(set_to_none=True)
         loss.backward()
-        nn.utils.clip_grad_norm_(self.q.parameters(), self.config.max_grad_norm)
+        nn.utils.clip_grad_norm_([p for g in optimizer.param_groups for p in g["params"]],
+                                 self.config.max_grad_norm)
         optimizer.step()
         return float(loss.item())
 
@@ -351,8 +367,11 @@ class DQNAgent:
     def enable_online(self, online: OnlineConfig | None = None) -> "DQNAgent":
         """Prepare online learning: own buffer, own Adam optimiser, own RNG."""
         self.online = online or OnlineConfig()
+        if self.online.trainable not in ("all", "head"):
+            raise ValueError(f"OnlineConfig.trainable = {self.online.trainable!r}: expected 'all' or 'head'")
         self.online_buffer = ReplayBuffer(self.online.buffer_size, len(self.obs_scale))
-        self.online_optimizer = _adam(self.q.parameters(), self.online.learning_rate)
+        params = self.q.net[-1].parameters() if self.online.trainable == "head" else self.q.parameters()
+        self.online_optimizer = _adam(params, self.online.learning_rate)
         self.online_rng = np.random.default_rng(self.online.seed)
         self.online_updates = 0
         return self

@@ -33,6 +33,7 @@ class RunResult:
     status: str
     summary: dict
     files: list[Path] = field(default_factory=list)
+    controller: object = None
 
 
 def _label_at(scenario: Scenario):
@@ -47,14 +48,18 @@ def _label_at(scenario: Scenario):
 
 
 def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path, duration: float | None = None,
-                 trace: bool = True, progress: bool = True, plots: bool = True) -> RunResult:
-    """Run `scenario` (or a scenario file) into `out_dir`; see the module docstring."""
+                 trace: bool = True, progress: bool = True, plots: bool = True, controller=None,
+                 metadata: dict | None = None) -> RunResult:
+    """Run `scenario` (or a scenario file) into `out_dir`; see the module docstring.
+    `controller`: use this controller object instead of the one the scenario names;
+    `metadata`: more trace metadata records (name -> dict)."""
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if duration is not None:
         if not duration > 0:
             raise ValueError(f"--duration {duration!r}: expected a number of seconds > 0")
         sc.duration = float(duration)
-    controller = make_controller(sc.controller)  # an unavailable controller fails before anything is written
+    if controller is None:
+        controller = make_controller(sc.controller)  # an unavailable controller fails before anything is written
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     wall0 = _time.perf_counter()
@@ -65,6 +70,7 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path, duration:
     h = system.comm_step
     n_total = system.steps_for(sc.duration)
     writer = None
+    decisions = getattr(controller, "decision_channel", None)
     status, error = "complete", None
     chunks_t, chunks_rows = [np.array([0.0])], [m.signals[None, :].copy()]
     try:
@@ -76,7 +82,9 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path, duration:
                 "package": {"name": "robofish-cosim", "version": __version__, "python": platform.python_version(),
                             "fmpy": _fmpy_version()},
                 "run": {"comm_step": repr(h), "scheme": sc.scheme, "input_derivatives": str(sc.input_derivatives),
-                        "decimation": str(sc.decimation), "duration": repr(sc.duration)}})
+                        "decimation": str(sc.decimation), "duration": repr(sc.duration)}, **(metadata or {})})
+            if decisions is not None:
+                writer.add_event_channel(decisions)
             writer.write_rows(np.array([0]), chunks_t[0], chunks_rows[0])
 
         def log(t, source, action, command=None):
@@ -133,6 +141,8 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path, duration:
                     decision = controller.act(system, Swim(chunks_t[-1], rows, m._index))
                     if decision:
                         log(system.time, sc.controller.type, str(decision.get("action", decision)), system.command.as_dict())
+                        if writer is not None and decisions is not None:
+                            writer.write_message(decisions.topic, system.time, decision)
         finally:
             if bar is not None:
                 bar.close()
@@ -161,7 +171,7 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path, duration:
             files += write_run_plots(out, t, sig, sc.name, sc.disturbances.phase_boundaries(sc.duration)
                                      + [c.time for c in sc.schedule if c.time > 0])
         system.close()
-    return RunResult(out, status, summary, files)
+    return RunResult(out, status, summary, files, controller)
 
 
 def _keep(chunks_t, chunks_rows, writer, m, k0, rows) -> None:

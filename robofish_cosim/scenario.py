@@ -27,7 +27,14 @@ gets a `ScenarioError` naming the file, the key, the value and what was expected
     frequency = 0.8
 
     [controller]
-    type = "fixed"                      # "agent" (issue 5) is reserved: see controllers.py
+    type = "fixed"                      # or "agent": a trained DQN agent (controllers.py)
+    # agent = "../agents/trained/seed0/agent.pt"   # required for "agent", relative to this file
+    # online_learning = false           # keep learning while swimming (issue 6)
+    # every = 3                         # periods per decision (settle 2 + measure 1, as the env)
+    # first_decision = 10               # periods swum before the first decision
+    # start = "optimised"               # best_params.json next to the agent, or "scenario" ([cpg])
+    # [controller.online]               # agents.dqn.OnlineConfig: learning_rate, buffer_size, ...
+    # [controller.revert]               # agents.online.RevertSettings: enabled, margin, memory
 
     [[disturbance]]                     # any number; kinds and keys: DISTURBANCE_KEYS
     type = "current"
@@ -296,6 +303,86 @@ def _disturbance(ctx: _Ctx, i: int, tbl: Any, heading: float) -> tuple[Any, dict
     return d, dict(tbl)
 
 
+AGENT_KEYS = {"type": "", "agent": "path of agent.pt", "online_learning": "true | false",
+              "every": "periods per decision", "first_decision": "periods before the first decision",
+              "start": "'optimised' | 'scenario'", "online": "table: OnlineConfig", "revert": "table: RevertSettings"}
+#: [controller.online] keys (agents.dqn.OnlineConfig): kind, lower bound, upper bound
+ONLINE_KEYS = {"learning_rate": ("number>0", 0.0, 1.0), "buffer_size": ("int", 1, 10**6),
+               "batch_size": ("int", 1, 4096), "learning_starts": ("int", 1, 10**6),
+               "gradient_steps": ("int", 0, 1000), "tau": ("number>0", 0.0, 1.0), "gamma": ("number", 0.0, 1.0),
+               "trainable": (("all", "head"), None, None), "seed": ("int", 0, 2**63 - 1)}
+#: [controller.revert] keys (agents.online.RevertSettings)
+REVERT_KEYS = {"enabled": ("bool", None, None), "margin": ("number", 0.0, 1e6), "memory": ("int", 1, 10**6)}
+
+
+def _settings(ctx: _Ctx, key: str, tbl: Any, schema: dict) -> dict[str, Any]:
+    tbl = ctx.table(key, tbl, {k: "" for k in schema})
+    out: dict[str, Any] = {}
+    for name, value in tbl.items():
+        kind, lo, hi = schema[name]
+        k = f"{key}.{name}"
+        if isinstance(kind, tuple):
+            out[name] = ctx.string(k, value, kind)
+        elif kind == "bool":
+            out[name] = ctx.boolean(k, value)
+        elif kind == "int":
+            out[name] = ctx.integer(k, value, lo, hi)
+        else:
+            out[name] = ctx.number(k, value, lo, hi, lo_open=kind == "number>0")
+    return out
+
+
+def parse_controller(tbl: Any, source: str = "<memory>", base_dir: Path | None = None) -> ControllerSpec:
+    """Validate a [controller] table (also used by `robofish adapt` / `compare`, which set
+    the agent from the command line)."""
+    ctx = _Ctx(source)
+    ctl = ctx.table("controller", tbl, AGENT_KEYS)
+    ctype = ctx.string("controller.type", ctl.get("type", "fixed"), CONTROLLER_TYPES)
+    if ctype == "fixed":
+        for k in ctl:
+            if k != "type":
+                ctx.fail(f"controller.{k}", ctl[k], "nothing: only controller type 'agent' takes it")
+        return ControllerSpec(ctype, {})
+    if "agent" not in ctl:
+        ctx.fail("controller.agent", "(missing)", "the path of a trained agent (agent.pt of `robofish train`)")
+    path = Path(ctx.string("controller.agent", ctl["agent"]))
+    if not path.is_absolute() and base_dir is not None:
+        path = base_dir / path
+    if not path.is_file():
+        ctx.fail("controller.agent", ctl["agent"], f"an agent file written by `robofish train` (no file at {path})")
+    opts: dict[str, Any] = {"agent": str(path),
+                            "online_learning": ctx.boolean("controller.online_learning", ctl.get("online_learning", False)),
+                            "every": ctx.integer("controller.every", ctl.get("every", 3), 1, 1000),
+                            "first_decision": ctx.integer("controller.first_decision", ctl.get("first_decision", 10),
+                                                          1, 10**6),
+                            "online": _settings(ctx, "controller.online", ctl.get("online", {}), ONLINE_KEYS),
+                            "revert": _settings(ctx, "controller.revert", ctl.get("revert", {}), REVERT_KEYS)}
+    start = ctx.string("controller.start", ctl.get("start", "optimised"), ("optimised", "scenario"))
+    opts["start"] = start
+    opts["start_params"] = None
+    if start == "optimised":
+        opts["start_params"] = optimised_params(path, lambda expected: ctx.fail("controller.start", start, expected))
+    return ControllerSpec(ctype, opts)
+
+
+def optimised_params(agent_path: Path, fail) -> dict[str, list[float]]:
+    """The best parameters `robofish train` wrote next to `agent_path` (best_params.json);
+    `fail(expected)` reports a missing or broken file."""
+    import json
+    p = Path(agent_path).parent / "best_params.json"
+    if not p.is_file():
+        fail(f"a best_params.json next to the agent (no file at {p}); or start = 'scenario' for the [cpg] values")
+    try:
+        best = json.loads(p.read_text())
+        params = {"amplitudes_deg": [float(x) for x in best["amplitudes_deg"]],
+                  "phase_lags_deg": [float(x) for x in best["phase_lags_deg"]]}
+    except (ValueError, KeyError, TypeError) as e:
+        fail(f"a best_params.json with amplitudes_deg and phase_lags_deg ({p}: {type(e).__name__}: {e})")
+    if len(params["amplitudes_deg"]) != 4 or len(params["phase_lags_deg"]) != 3:
+        fail(f"4 amplitudes and 3 phase lags in {p}")
+    return params
+
+
 def parse_scenario(doc: Any, source: str = "<memory>", base_dir: Path | None = None, text: str = "") -> Scenario:
     """Validate a scenario given as a dict (as TOML parses it)."""
     ctx = _Ctx(source)
@@ -356,20 +443,7 @@ def parse_scenario(doc: Any, source: str = "<memory>", base_dir: Path | None = N
             ctx.fail(key, ev, "at least one of amplitudes_deg, phase_lags_deg, frequency, offsets_deg")
         sc.schedule.append(ScheduledChange(t, changes))
 
-    ctl = ctx.table("controller", doc.get("controller", {"type": "fixed"}), {"type": "", "agent": "", "online_learning": ""})
-    ctype = ctx.string("controller.type", ctl.get("type", "fixed"), CONTROLLER_TYPES)
-    opts: dict[str, Any] = {}
-    if ctype == "fixed":
-        for k in ("agent", "online_learning"):
-            if k in ctl:
-                ctx.fail(f"controller.{k}", ctl[k], "nothing: only controller type 'agent' takes it")
-    else:
-        if "agent" in ctl:
-            p = Path(ctx.string("controller.agent", ctl["agent"]))
-            opts["agent"] = str(p if p.is_absolute() or base_dir is None else base_dir / p)
-        if "online_learning" in ctl:
-            opts["online_learning"] = ctx.boolean("controller.online_learning", ctl["online_learning"])
-    sc.controller = ControllerSpec(ctype, opts)
+    sc.controller = parse_controller(doc.get("controller", {"type": "fixed"}), source, base_dir)
 
     heading = float(sc.parameters["pike"].get("psi0", 0.0))
     dist = doc.get("disturbance", [])

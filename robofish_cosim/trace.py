@@ -9,6 +9,8 @@ Channels (topics) and what they carry, from the master's signals:
     /forces             joint torques, motor power, fin thrust
     /current            water current (world frame)
     /controller         events: scheduled changes and controller decisions
+    (controller's own)  a controller may declare one more event channel (an `EventChannel`,
+                        e.g. /agent/decision: observation, reward, Q values, loss)
 
 Message times (log_time) are simulation time in nanoseconds.  The writer writes the
 header, schemas, channels and metadata first and flushes finished chunks to the file
@@ -112,6 +114,21 @@ CONTROLLER_SCHEMA = {"$schema": "https://json-schema.org/draft/2020-12/schema", 
                      "required": ["t", "source", "action"]}
 
 
+@dataclass(frozen=True)
+class EventChannel:
+    """A channel of JSON event messages with a declared schema (`properties` as in JSON Schema)."""
+
+    topic: str
+    schema: str
+    description: str
+    properties: Mapping[str, Any]
+
+    def json_schema(self) -> dict:
+        return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": self.schema,
+                "description": self.description, "type": "object", "properties": dict(self.properties),
+                "required": ["t"]}
+
+
 class TraceWriter:
     """Writes the master's recorded rows into an MCAP file (see the module docstring).
 
@@ -147,6 +164,7 @@ class TraceWriter:
         sid = self._w.register_schema(CONTROLLER_CHANNEL.schema, "jsonschema", json.dumps(CONTROLLER_SCHEMA).encode())
         self._controller_channel = self._w.register_channel(CONTROLLER_CHANNEL.topic, "json", sid,
                                                             {"description": CONTROLLER_CHANNEL.description})
+        self._event_channels: dict[str, int] = {}
         for name, data in dict(metadata).items():
             self.add_metadata(name, data)
         self._w.flush()
@@ -184,6 +202,19 @@ class TraceWriter:
             msg["command"] = dict(command)
         ns = int(round(t * 1e9))
         self._w.add_message(self._controller_channel, ns, json.dumps(msg).encode(), ns)
+        self.messages_written += 1
+        self._maybe_flush()
+
+    def add_event_channel(self, channel: EventChannel) -> None:
+        """Declare `channel` (its schema and topic) so that `write_message` can write to it."""
+        sid = self._w.register_schema(channel.schema, "jsonschema", json.dumps(channel.json_schema()).encode())
+        self._event_channels[channel.topic] = self._w.register_channel(channel.topic, "json", sid,
+                                                                        {"description": channel.description})
+
+    def write_message(self, topic: str, t: float, msg: Mapping[str, Any]) -> None:
+        """One message on a channel declared with `add_event_channel` (log time: t)."""
+        ns = int(round(t * 1e9))
+        self._w.add_message(self._event_channels[topic], ns, json.dumps(dict(msg, t=float(t))).encode(), ns)
         self.messages_written += 1
         self._maybe_flush()
 
@@ -346,4 +377,4 @@ def channel_fields(topic: str) -> Sequence[Field]:
     return ()
 
 
-__all__ = ["TraceWriter", "read_trace", "is_indexed", "info", "to_csv", "SIGNAL_CHANNELS", "Trace"]
+__all__ = ["EventChannel", "TraceWriter", "read_trace", "is_indexed", "info", "to_csv", "SIGNAL_CHANNELS", "Trace"]

@@ -51,9 +51,12 @@ def test_no_trace_option(tmp_path):
     assert not (tmp_path / "trace.mcap").exists() and (tmp_path / "summary.json").exists()
 
 
-def test_agent_controller_slot_gives_a_clear_error_and_writes_nothing(tmp_path, capsys):
-    assert cli(["run", str(SCENARIO_DIR / "agent_online.toml"), "--out", str(tmp_path / "o"), "--quiet"]) == 2
-    assert "controller type 'agent' is not available yet" in capsys.readouterr().out
+def test_a_missing_agent_file_is_named_and_nothing_is_written(tmp_path, capsys):
+    p = tmp_path / "agent.toml"
+    p.write_text('name = "agent"\nduration = 5\n[controller]\ntype = "agent"\nagent = "no/such/agent.pt"\n')
+    assert cli(["run", str(p), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    out = capsys.readouterr().out
+    assert "agent.toml: controller.agent = 'no/such/agent.pt'" in out and str(tmp_path / "no/such/agent.pt") in out
     assert not (tmp_path / "o").exists()
 
 

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from robofish_cosim.controllers import ControllerUnavailable, make_controller
 from robofish_cosim.disturbances import (ActuatorFault, CrossCurrent, Disturbances, Envelope, Gust, Turbulence,
                                          UniformCurrent)
 from robofish_cosim.paths import SCENARIO_DIR, fmu_path
@@ -35,10 +34,6 @@ def test_shipped_scenario_loads_and_runs(path, tmp_path):
     from robofish_cosim.run import run_scenario
     sc = load_scenario(path)
     assert sc.name == path.stem
-    if sc.controller.type == "agent":
-        with pytest.raises(ControllerUnavailable, match="not available yet"):
-            make_controller(sc.controller)
-        return
     # run the interesting part: a few seconds around the first disturbance or change
     starts = [d.envelope.start for d in sc.disturbances.items] + [c.time for c in sc.schedule]
     res = run_scenario(sc, tmp_path, duration=min(sc.duration, (min(starts) if starts else 0) + 3.0),
