@@ -38,6 +38,16 @@ def _run(args) -> int:
     return run_main(args)
 
 
+def _adapt(args) -> int:
+    from .adapt import main as adapt_main
+    return adapt_main(args)
+
+
+def _compare(args) -> int:
+    from .compare import main as compare_main
+    return compare_main(args)
+
+
 def _trace(args) -> int:
     from . import trace
     try:
@@ -82,6 +92,13 @@ def _train(args) -> int:
 def _optimize(args) -> int:
     from .optimisation import optimize_command
     return optimize_command(args)
+
+
+def _agent_arguments(p: argparse.ArgumentParser) -> None:
+    """SCENARIO --agent AGENT [--seed S] of `adapt` and `compare`."""
+    p.add_argument("scenario", help="scenario file (TOML), e.g. scenarios/adapt_actuator_fault.toml")
+    p.add_argument("--agent", required=True, help="agent.pt of `robofish train` (with best_params.json next to it)")
+    p.add_argument("--seed", type=int, default=0, help="seeds the online replay sampling")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -133,6 +150,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-trace", action="store_true", help="do not write trace.mcap")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_run)
+
+    p = sub.add_parser("adapt", help="one continuous swim of a scenario with a trained agent learning online "
+                                     "(exploration off): trace, adapted agent, best parameters")
+    _agent_arguments(p)
+    p.add_argument("--out", default=None, help="output folder (default: out/adapt_<scenario>)")
+    p.add_argument("--every", type=int, default=None, help="periods per decision (default: the scenario's, or 3)")
+    p.add_argument("--start", choices=["optimised", "scenario"], default=None,
+                   help="start from the agent's best_params.json (default) or the scenario's [cpg]")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_adapt)
+
+    p = sub.add_parser("compare", help="fixed initial / fixed optimised / frozen agent / online agent on one "
+                                       "scenario and seed: table per disturbance phase and a plot")
+    _agent_arguments(p)
+    p.add_argument("--fraction", type=float, default=0.8,
+                   help="recovery: fraction of the pre-disturbance reward to reach (default %(default)s)")
+    p.add_argument("--final-periods", type=int, default=90, help="periods of the final row (default %(default)s)")
+    p.add_argument("--out", default=None, help="folder for comparison.json / .png (default: out/compare_<scenario>)")
+    p.set_defaults(func=_compare)
 
     p = sub.add_parser("trace", help="MCAP traces: info, csv (one topic), plot")
     p.add_argument("action", choices=["info", "csv", "plot"])

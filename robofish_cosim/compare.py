@@ -1,0 +1,242 @@
+"""`robofish compare SCENARIO --agent AGENT`: four controllers on the same scenario and seed.
+
+    fixed-initial    the scenario's [cpg] parameters (the paper's initial ones), never changed
+    fixed-optimised  the agent's best_params.json (DQN-optimised), never changed
+    frozen-agent     the agent acting greedily from its optimised parameters, not learning
+    online-agent     the same agent, same start, same settings, learning online
+
+Both agents use the same decision rhythm and the same reset-to-best (`agents.online`),
+so the frozen/online difference is the learning alone.  Every controller's whole
+swimming periods are scored as the env scores a period (eq. 14 reward with the
+negative-speed penalty, mean forward speed u, range of the lateral velocity v).
+
+Per phase (cut where a disturbance starts or ends, its ramp included; the first `settle_periods` periods of a
+phase and the first START_PERIODS periods of the swim from rest are skipped): mean reward,
+mean u, mean range of v, and the recovery time: seconds from the disturbance's start
+until the reward, averaged over a window of one decision (`every` periods), first
+reaches `fraction` of the controller's own mean reward before the disturbance ("-": not
+within the phase; undefined when that reward is not positive).  A last row `final`
+scores the last `final_periods` periods of the swim.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .scenario import Scenario, load_scenario, parse_controller
+from .system import CPGCommand
+
+CONTROLLER_NAMES = ("fixed-initial", "fixed-optimised", "frozen-agent", "online-agent")
+START_PERIODS = 10
+DEFAULT_FRACTION = 0.8
+DEFAULT_FINAL_PERIODS = 90
+
+
+class PeriodLog:
+    """Wraps a controller and scores every whole period it sees (t at its end, u, v range, reward)."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.decision_channel = getattr(inner, "decision_channel", None)
+        self.t: list[float] = []
+        self.mean_u: list[float] = []
+        self.v_range: list[float] = []
+        self.reward: list[float] = []
+
+    def start(self, system) -> None:
+        self.inner.start(system)
+
+    def act(self, system, period):
+        from .envs import step_reward
+        u, vr = float(np.mean(period.u)), float(np.ptp(period.v))
+        self.t.append(float(period.t[-1]))
+        self.mean_u.append(u)
+        self.v_range.append(vr)
+        self.reward.append(step_reward(u, vr)[0])
+        return self.inner.act(system, period)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.array(getattr(self, k)) for k in ("t", "mean_u", "v_range", "reward")}
+
+
+@dataclass
+class Comparison:
+    scenario: str
+    seed: int
+    fraction: float
+    phases: list[dict]          # {"label", "start", "end", "rows": {controller: metrics}}
+    logs: dict[str, dict[str, np.ndarray]]
+    boundaries: list[float]
+    optimised: dict
+
+    def to_json(self) -> dict:
+        return {"scenario": self.scenario, "seed": self.seed, "recovery_fraction": self.fraction,
+                "optimised_params": self.optimised, "phases": self.phases}
+
+
+def _controllers(sc: Scenario, agent: Path, seed: int):
+    from .controllers import AgentController, FixedController
+    from .adapt import agent_controller_table
+    frozen = parse_controller(agent_controller_table(agent, False, seed, scenario=sc), "--agent")
+    online = parse_controller(agent_controller_table(agent, True, seed, scenario=sc), "--agent")
+    optimised = frozen.options["start_params"] or _best_params_next_to(agent)
+    fixed_opt = copy.deepcopy(sc)
+    fixed_opt.cpg = CPGCommand(tuple(optimised["amplitudes_deg"]), tuple(optimised["phase_lags_deg"]),
+                               sc.cpg.frequency, sc.cpg.offsets_deg)
+    return {"fixed-initial": (sc, FixedController()), "fixed-optimised": (fixed_opt, FixedController()),
+            "frozen-agent": (sc, AgentController(frozen)), "online-agent": (sc, AgentController(online))}, \
+        optimised, frozen.options["every"]
+
+
+def _best_params_next_to(agent: Path) -> dict:
+    from .scenario import ScenarioError, optimised_params
+
+    def fail(expected):
+        raise ScenarioError(f"--agent {agent}: expected {expected}")
+    return optimised_params(agent, fail)
+
+
+def phase_table(logs: dict[str, dict[str, np.ndarray]], sc: Scenario, every: int, fraction: float,
+                final_periods: int) -> list[dict]:
+    """The per-phase metrics of the module docstring, for every controller."""
+    bounds = disturbance_boundaries(sc)
+    cuts = [0.0] + bounds + [sc.duration]
+    onset = sc.disturbances.items[0].envelope.start if sc.disturbances.items else None
+    phases = []
+    pre_reward = {}
+    for i, (a, b) in enumerate(zip(cuts[:-1], cuts[1:])):
+        rows = {}
+        for name, log in logs.items():
+            t = log["t"]
+            idx = np.where((t > a + 1e-9) & (t <= b + 1e-9))[0]
+            idx = idx[int(sc.settle_periods):] if len(idx) > sc.settle_periods else idx
+            if i == 0:
+                idx = idx[idx >= START_PERIODS]
+            m = _metrics(log, idx)
+            if onset is not None and b <= onset + 1e-9:
+                pre_reward[name] = m["mean_reward"]
+            if onset is not None and a >= onset - 1e-9:
+                m["recovery_time"] = recovery_time(log, onset, b, pre_reward.get(name), fraction, every)
+            rows[name] = m
+        phases.append({"label": _label(sc, 0.5 * (a + b)), "start": a, "end": b, "rows": rows})
+    rows = {name: _metrics(log, np.arange(max(0, len(log["t"]) - final_periods), len(log["t"])))
+            for name, log in logs.items()}
+    phases.append({"label": f"final {final_periods} periods", "start": None, "end": sc.duration, "rows": rows})
+    return phases
+
+
+def disturbance_boundaries(sc: Scenario) -> list[float]:
+    """Starts and ends of the disturbances inside the run (a ramp belongs to its phase)."""
+    times = {d.envelope.start for d in sc.disturbances.items}
+    times |= {d.envelope.end for d in sc.disturbances.items if d.envelope.end is not None}
+    return sorted(t for t in times if 0.0 < t < sc.duration)
+
+
+def _metrics(log, idx) -> dict:
+    if len(idx) == 0:
+        return {"mean_reward": None, "mean_u": None, "v_range": None, "periods": 0}
+    return {"mean_reward": float(np.mean(log["reward"][idx])), "mean_u": float(np.mean(log["mean_u"][idx])),
+            "v_range": float(np.mean(log["v_range"][idx])), "periods": int(len(idx))}
+
+
+def recovery_time(log, onset: float, end: float, pre: float | None, fraction: float, window: int) -> float | None:
+    """Seconds from `onset` until the reward averaged over `window` periods first reaches
+    `fraction * pre` (None: never before `end`, or `pre` not positive)."""
+    if pre is None or not pre > 0:
+        return None
+    t, r = log["t"], log["reward"]
+    idx = np.where((t > onset + 1e-9) & (t <= end + 1e-9))[0]
+    for k in range(window - 1, len(idx)):
+        if np.mean(r[idx[k - window + 1:k + 1]]) >= fraction * pre:
+            return float(t[idx[k]] - onset)
+    return None
+
+
+def _label(sc: Scenario, t: float) -> str:
+    from .run import _label_at
+    return _label_at(sc)(t)
+
+
+def compare(scenario: Scenario | str | Path, agent: str | Path, seed: int = 0, fraction: float = DEFAULT_FRACTION,
+            final_periods: int = DEFAULT_FINAL_PERIODS, out_dir: str | Path | None = None) -> Comparison:
+    """Run the four controllers (module docstring); writes comparison.json / .png into `out_dir`."""
+    from .run import run_scenario
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    agent = Path(agent)
+    runs, optimised, every = _controllers(sc, agent, seed)
+    logs = {}
+    for name, (scn, controller) in runs.items():
+        log = PeriodLog(controller)
+        with tempfile.TemporaryDirectory() as tmp:
+            run_scenario(scn, tmp, trace=False, progress=False, plots=False, controller=log)
+        logs[name] = log.arrays()
+    result = Comparison(sc.name, seed, fraction, phase_table(logs, sc, every, fraction, final_periods), logs,
+                        disturbance_boundaries(sc), optimised)
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "comparison.json").write_text(json.dumps(result.to_json(), indent=2) + "\n")
+        plot_comparison(result, out / "comparison.png", every)
+    return result
+
+
+def format_table(result: Comparison) -> str:
+    """The comparison as a Markdown table (one row per phase and controller)."""
+    lines = [f"scenario {result.scenario}, seed {result.seed}; recovery: time to {result.fraction:.0%} of the "
+             "controller's own pre-disturbance reward", "",
+             "| phase | controller | mean reward | mean u (m/s) | range v (m/s) | recovery (s) |",
+             "|---|---|---:|---:|---:|---:|"]
+
+    def f(x, fmt):
+        return "-" if x is None else format(x, fmt)
+    for ph in result.phases:
+        span = f"{ph['start']:g}-{ph['end']:g} s" if ph["start"] is not None else ""
+        for name, m in ph["rows"].items():
+            rec = f(m.get("recovery_time"), ".0f") if "recovery_time" in m else ""
+            lines.append(f"| {ph['label']} {span} | {name} | {f(m['mean_reward'], '.2f')} | {f(m['mean_u'], '.3f')} | "
+                         f"{f(m['v_range'], '.3f')} | {rec} |")
+    return "\n".join(lines)
+
+
+def plot_comparison(result: Comparison, png: Path, every: int) -> Path:
+    """Reward per period (averaged over one decision) and mean u of the four controllers."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    k = np.ones(every) / every
+    for name, log in result.logs.items():
+        if len(log["t"]) >= every:
+            a1.plot(log["t"][every - 1:], np.convolve(log["reward"], k, mode="valid"), lw=1, label=name)
+            a2.plot(log["t"][every - 1:], np.convolve(log["mean_u"], k, mode="valid"), lw=1, label=name)
+    for ax in (a1, a2):
+        for b in result.boundaries:
+            ax.axvline(b, color="gray", ls="--", lw=0.8)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=4)
+    a1.set_ylabel(f"reward (mean of {every} periods)")
+    a2.set_ylabel("mean u (m/s)")
+    a2.set_xlabel("t (s)")
+    a1.set_title(f"{result.scenario}: four controllers, seed {result.seed}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    return png
+
+
+def main(args) -> int:
+    from .scenario import ScenarioError
+    out = args.out or f"out/compare_{Path(args.scenario).stem}"
+    try:
+        result = compare(args.scenario, args.agent, args.seed, args.fraction, args.final_periods, out)
+    except ScenarioError as e:
+        print(f"robofish compare: {e}")
+        return 2
+    print(format_table(result))
+    print(f"wrote {Path(out) / 'comparison.json'}\nwrote {Path(out) / 'comparison.png'}")
+    return 0
