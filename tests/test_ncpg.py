@@ -34,6 +34,15 @@ def test_steady_state_has_commanded_lags_frequency_and_amplitude(paper_run):
     assert np.all(np.abs(ratio - R_STEADY) < 2e-3)
 
 
+def test_start_from_rest_grows_without_overshoot(paper_run):
+    """From r0 = 0.01 the tail starts straight and the amplitude grows to its steady value
+    without overshooting it (CF must not turn the first-order radial growth into a
+    second-order one)."""
+    peak = np.abs(paper_run.theta).max(axis=0) / np.deg2rad(PAPER_AMPLITUDES_DEG)
+    assert np.all(peak < R_STEADY * 1.005), peak
+    assert np.abs(paper_run.theta[0]).max() < 0.01 * np.deg2rad(25)
+
+
 @pytest.mark.parametrize("lags", [(0.0, 0.0, 0.0), (60.0, 60.0, 60.0), (5.0, 45.0, 20.0)])
 def test_steady_lags_across_the_range(lags):
     run = run_ncpg(12.0, start=cpg_inputs((20, 20, 30, 40), lags, 2.0))

@@ -84,7 +84,9 @@ static void constrain_derivative(const Params *p, const ModelState *s, int i, do
     double w = fabs(s->vt[i]) / r;
     if (w < p->omega) w = p->omega;
     double cf = (p->cf_c0 + p->cf_c2 * w * w) * dt;
-    double vr_c = clampd(vr, s->vr[i] - cf, s->vr[i] + cf);
+    /* The radial velocity may fall towards zero freely: only its growth can spike, and
+     * braking a radial transient as slowly as it may start would overshoot the cycle. */
+    double vr_c = clampd(vr, (s->vr[i] < 0.0 ? s->vr[i] : 0.0) - cf, (s->vr[i] > 0.0 ? s->vr[i] : 0.0) + cf);
     double vt_c = clampd(vt, s->vt[i] - cf, s->vt[i] + cf);
     if (vr_c == vr && vt_c == vt) return;  /* inside the bound: leave f bit for bit */
     vr = vr_c;
