@@ -47,9 +47,6 @@ class RealBuffer:
         self.values = np.zeros(self.n)
         self._ptr = self.values.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
 
-    def index(self, name: str) -> int:
-        return self.names.index(name)
-
 
 class FMU:
     """An FMI 2.0 co-simulation FMU instance (fmpy's FMU2Slave, driven through its ctypes functions).
@@ -125,9 +122,6 @@ class FMU:
             close = [n for n in self.variables if n.split("[")[0] == name.split("[")[0]]
             raise KeyError(f"{self.path.name} has no variable '{name}'"
                            + (f" (did you mean {close[:4]}?)" if close else "")) from None
-
-    def names(self, causality: str | None = None) -> list[str]:
-        return [n for n, v in self.variables.items() if causality is None or v.causality == causality]
 
     def buffer(self, names: Sequence[str]) -> RealBuffer:
         return RealBuffer(self, names)
