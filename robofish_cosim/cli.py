@@ -6,6 +6,15 @@ import sys
 from pathlib import Path
 
 
+def _lazy(module: str, function: str):
+    """A verb implemented by `robofish_cosim.<module>.<function>(args)`, imported when used
+    (torch and matplotlib stay out of `robofish build`)."""
+    def verb(args) -> int:
+        import importlib
+        return getattr(importlib.import_module(f".{module}", __package__), function)(args)
+    return verb
+
+
 def _build(args) -> int:
     import build_fmus
     argv = list(args.models) + (["--sanitize"] if args.sanitize else []) + ["--out", str(args.out)]
@@ -33,21 +42,6 @@ def _cpg(args) -> int:
     return 2
 
 
-def _run(args) -> int:
-    from .run import main as run_main
-    return run_main(args)
-
-
-def _adapt(args) -> int:
-    from .adapt import main as adapt_main
-    return adapt_main(args)
-
-
-def _compare(args) -> int:
-    from .compare import main as compare_main
-    return compare_main(args)
-
-
 def _trace(args) -> int:
     from . import trace
     try:
@@ -72,26 +66,6 @@ def _trace(args) -> int:
     except (FileNotFoundError, KeyError) as e:
         print(f"robofish trace {args.action}: {e.args[0] if e.args else e}")
         return 2
-
-
-def _export_ssp(args) -> int:
-    from .ssp import main as ssp_main
-    return ssp_main(args)
-
-
-def _calibrate(args) -> int:
-    from .calibration import main as calibrate_main
-    return calibrate_main(args)
-
-
-def _train(args) -> int:
-    from .optimisation import train_command
-    return train_command(args)
-
-
-def _optimize(args) -> int:
-    from .optimisation import optimize_command
-    return optimize_command(args)
 
 
 def _agent_arguments(p: argparse.ArgumentParser) -> None:
@@ -124,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("calibrate", help="fit the pike's ct and fin_cd90 to the paper's 0.30 m/s and 0.24 m/s")
     p.add_argument("--write", action="store_true", help="make the fitted values the Pike FMU's defaults and rebuild it")
-    p.set_defaults(func=_calibrate)
+    p.set_defaults(func=_lazy("calibration", "main"))
 
     p = sub.add_parser("train", help="optimise the N-CPG with DQN: agent.pt, best_params.json, training.csv, figures")
     p.add_argument("--episodes", type=int, default=60, help="episodes of at most 30 actions (paper: 60)")
@@ -132,7 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/train", help="output folder")
     p.add_argument("--scenario", default=None, help="train in a scenario (disturbances, parameter overrides)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_train)
+    p.set_defaults(func=_lazy("optimisation", "train_command"))
 
     p = sub.add_parser("optimize", help="optimise the N-CPG with PSO on the env's objective")
     p.add_argument("--method", default="pso", help="pso")
@@ -141,7 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="out/pso", help="output folder")
     p.add_argument("--scenario", default=None)
-    p.set_defaults(func=_optimize)
+    p.set_defaults(func=_lazy("optimisation", "optimize_command"))
 
     p = sub.add_parser("run", help="co-simulate a scenario file: trace.mcap, summary.json, plots")
     p.add_argument("scenario", help="scenario file (TOML), e.g. scenarios/calm.toml")
@@ -149,7 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, help="simulated time (s), overrides the file")
     p.add_argument("--no-trace", action="store_true", help="do not write trace.mcap")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_run)
+    p.set_defaults(func=_lazy("run", "main"))
 
     p = sub.add_parser("adapt", help="one continuous swim of a scenario with a trained agent learning online "
                                      "(exploration off): trace, adapted agent, best parameters")
@@ -159,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start", choices=["optimised", "scenario"], default=None,
                    help="start from the agent's best_params.json (default) or the scenario's [cpg]")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_adapt)
+    p.set_defaults(func=_lazy("adapt", "main"))
 
     p = sub.add_parser("compare", help="fixed initial / fixed optimised / frozen agent / online agent on one "
                                        "scenario and seed: table per disturbance phase and a plot")
@@ -168,7 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="recovery: fraction of the pre-disturbance reward to reach (default %(default)s)")
     p.add_argument("--final-periods", type=int, default=90, help="periods of the final row (default %(default)s)")
     p.add_argument("--out", default=None, help="folder for comparison.json / .png (default: out/compare_<scenario>)")
-    p.set_defaults(func=_compare)
+    p.set_defaults(func=_lazy("compare", "main"))
 
     p = sub.add_parser("trace", help="MCAP traces: info, csv (one topic), plot")
     p.add_argument("action", choices=["info", "csv", "plot"])
@@ -180,7 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("export-ssp", help="write the NCPG + Pike system as an SSP file (fmpy.ssp.simulate_ssp runs it)")
     p.add_argument("out", help="the .ssp file to write")
     p.add_argument("--scenario", default=None, help="take FMUs, parameters and CPG start values from a scenario")
-    p.set_defaults(func=_export_ssp)
+    p.set_defaults(func=_lazy("ssp", "main"))
     return ap
 
 
