@@ -56,6 +56,6 @@ def test_every_plotted_field_and_shown_topic_is_in_a_trace(trace):
     three_d = config["3D!fish"]
     for topic in three_d["topics"]:
         assert trace.channels[topic]["schema_name"] == "foxglove.SceneUpdate", topic
-    assert trace.channels["/tf"]["schema_name"] == "foxglove.FrameTransforms"
+    assert trace.channels["/tf"]["schema_name"] == "foxglove_msgs/msg/FrameTransforms"
     assert (three_d["followTf"], three_d["fixedFrame"]) == ("head", "world")
     assert trace.channels[config["Log!events"]["topicToRender"]]["schema_name"] == "foxglove.Log"

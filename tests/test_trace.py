@@ -116,9 +116,11 @@ def test_generic_decoders_read_every_message_and_sequences_count_per_channel(rec
     with open(trace_file, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary.statistics.message_count == sum(len(v) for v in msgs.values())
-    assert {c.topic: c.message_encoding for c in summary.channels.values()}["/tf"] == "protobuf"
-    assert {s.name for s in summary.schemas.values()} >= {"foxglove.FrameTransforms", "foxglove.SceneUpdate",
-                                                         "foxglove.JointStates", "foxglove.Log"}
+    encodings = {c.topic: c.message_encoding for c in summary.channels.values()}
+    assert (encodings["/tf"], encodings["/joint_states"], encodings["/scene/body"]) == ("cdr", "cdr", "protobuf")
+    # Foxglove's well-known schemas, by the names Foxglove recognises them under in each encoding
+    assert {s.name for s in summary.schemas.values()} >= {"foxglove_msgs/msg/FrameTransforms", "foxglove.SceneUpdate",
+                                                         "foxglove_msgs/msg/JointStates", "foxglove.Log"}
 
 
 def _compose(transforms: dict[str, object]) -> dict[str, tuple[np.ndarray, float]]:
@@ -223,7 +225,7 @@ def test_csv_names_units_and_prints_short_numbers(trace_file, tmp_path):
 def test_info_lists_every_topic_with_its_encoding(trace_file):
     text = info(trace_file)
     assert "complete, indexed" in text
-    for topic, enc in (("/signals", "cdr"), ("/tf", "protobuf"), ("/scene/body", "protobuf"),
+    for topic, enc in (("/signals", "cdr"), ("/tf", "cdr"), ("/scene/body", "protobuf"),
                        ("/controller", "json"), ("/log", "protobuf")):
         line = next(x for x in text.splitlines() if x.split()[:1] == [topic])
         assert enc in line.split(), line

@@ -110,6 +110,18 @@ def tail_tip(t: np.ndarray, rows: np.ndarray, index: Mapping[str, int], geometry
                         geometry)[:, -1]
 
 
+def swim_input_signals(index: Mapping[str, int]) -> list[str]:
+    """The recorded signals `swim_inputs` (and `tail_tip`) read, of those `index` has: a
+    caller that keeps rows for them alone keeps these columns."""
+    scalars = {f"pike.{k}" for k in ("x", "y", "psi", "u", "v", "r", "vx", "vy", "current_x", "current_y",
+                                     "hydro_work")}
+    arrays = {"pike.work", "pike.positive_work", "pike.joint_angle", "servo.electrical_energy",
+              "servo.saturated_time", "servo.thermal_load"}
+    if "pike.joint_angle[1]" not in index:
+        arrays |= {"ncpg.theta", "ncpg.dtheta", "ncpg.ddtheta"}
+    return [n for n in index if n in scalars or n.split("[")[0] in arrays]
+
+
 def swim_inputs(t: np.ndarray, rows: np.ndarray, index: Mapping[str, int], geometry,
                 tip: np.ndarray | None = None) -> SwimInputs:
     """The signals `task.metrics.swim_metrics` reads, from a system's recorded rows (first

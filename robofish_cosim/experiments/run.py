@@ -238,9 +238,7 @@ class _Run:
         """Rows of the steps `steps` into the trace: the signals, the scene, the disturbances."""
         if self.disturbance_trace is not None:
             self.disturbance_trace.feed(steps, t)
-        self.writer.write_rows(steps, t, rows)
-        if self.metric_channels is not None:
-            self.metric_channels.write_steps(steps, t, rows)
+        self.writer.write_rows(steps, t, rows)  # (the metric channels take them from the writer)
 
     def install_schedule(self) -> None:
         """Scheduled CPG changes as one-shot hooks, the disturbances, the controller's start."""
@@ -289,9 +287,7 @@ class _Run:
             if on_period is not None:
                 on_period(system.time)
             if n == period_steps and self.metric_channels is not None:
-                self.metric_channels.write_period(
-                    m.step_index, np.concatenate([self.chunks_t[-2][-1:], self.chunks_t[-1]]),
-                    np.vstack([self.chunks_rows[-2][-1:], rows]), system.command.frequency)
+                self.metric_channels.end_period(m.step_index, n, system.command.frequency)
             if n == period_steps:  # a whole period: the controller acts
                 with self.sigint.interruptible(2):
                     decision = self.controller.act(system, Swim(self.chunks_t[-1], rows, m.signal_index))
@@ -307,6 +303,11 @@ class _Run:
         sc, out, system, sigint, outcome, writer = self.sc, self.out, self.system, self.sigint, self.outcome, \
             self.writer
         files: list[Path] = []
+        if writer is not None and not writer.closed:
+            try:  # the rows not yet written (the writer's close would, but not say what failed)
+                writer.flush()
+            except BaseException as e:
+                outcome.failed("writing the trace", e)
         t = np.concatenate(self.chunks_t)
         rows = np.concatenate(self.chunks_rows)
         if plots and len(t) > 2:

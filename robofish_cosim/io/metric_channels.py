@@ -19,7 +19,7 @@
                      with servos mean_electrical_power (W) and saturation_fraction[4] (1)
 
 Both are computed from the master's recorded rows, so a trace holds what the summary
-reads.
+reads; they are written when the trace flushes a chunk (`MetricChannels`).
 """
 from __future__ import annotations
 
@@ -29,8 +29,8 @@ from typing import Mapping
 import numpy as np
 
 from ..cosim.body import BodyGeometry
-from ..cosim.fish import swim_inputs, tail_tip
-from ..task.metrics import point_lateral_velocity, swim_metrics
+from ..cosim.fish import swim_input_signals, swim_inputs
+from ..task.metrics import SwimInputs, point_lateral_velocity, swim_metrics, swim_metrics_per_period
 from .trace import Column, TraceWriter
 
 POINT_TOPIC, POINT_SCHEMA = "/metrics/point", "robofish/msg/MetricPoint"
@@ -57,16 +57,30 @@ SERVO_FIELDS = (
 
 
 class MetricChannels:
-    """Declares /metrics/point and /metrics/period on a writer and feeds them."""
+    """Declares /metrics/point and /metrics/period on a writer and feeds them.
+
+    The rows are the ones the writer is given (`TraceWriter.write_rows`), the periods'
+    ends come with `end_period`; both channels are written when the trace flushes a
+    chunk (and when it closes), in one pass over the rows since: the period metrics of a
+    whole chunk cost a handful of numpy calls (`swim_metrics_per_period`) instead of some
+    hundred for each period, and a run killed loses no more of them than of any other
+    channel (the chunk not flushed)."""
 
     def __init__(self, writer: TraceWriter, index: Mapping[str, int], geometry: BodyGeometry, mass: float,
                  imu_distance: float, point_every: int = 1):
-        self.writer, self.index, self.geometry = writer, index, geometry
+        self.writer, self.geometry = writer, geometry
+        names = swim_input_signals(index)  # the columns kept: what swim_inputs reads
+        self._columns = np.array([index[n] for n in names])
+        self.index = {n: i for i, n in enumerate(names)}
         self.point_every = max(1, int(point_every))  # steps between /metrics/point messages
         self.mass, self.imu_distance = float(mass), float(imu_distance)
-        self.servo = "servo.electrical_energy[1]" in index
-        self._tips: tuple | None = None  # (the batch before's tips, the last step, this batch's tips)
+        self.servo = "servo.electrical_energy[1]" in self.index
         self.fields = PERIOD_FIELDS + (SERVO_FIELDS if self.servo else ())
+        self._steps: list[np.ndarray] = []  # rows kept from the last call on: from the end of the last period
+        self._t: list[np.ndarray] = []
+        self._rows: list[np.ndarray] = []
+        self._periods: list[tuple[int, int, float]] = []  # (last step, steps, frequency) since the last call
+        self._points_to = -1  # the last step /metrics/point has had
         writer.add_signal_channel(POINT_TOPIC, POINT_SCHEMA, "Lateral velocity at the IMU's point, tail tip", [
             Column("v_imu", 1, "m/s", f"lateral velocity (head frame, to port) {self.imu_distance:g} m ahead of "
                                       "the head's centre of mass, v + r d"),
@@ -77,36 +91,60 @@ class MetricChannels:
                                         "body_length": json.dumps(geometry.length), "fish_mass": json.dumps(self.mass),
                                         "cost_of_transport_basis": "electrical" if self.servo
                                         else "positive_mechanical"})
+        writer.on_rows(self.write_rows)
 
-    def write_steps(self, steps: np.ndarray, t: np.ndarray, rows: np.ndarray) -> None:
-        """/metrics/point for the master's rows of `steps`."""
-        tip = tail_tip(t, rows, self.index, self.geometry)
-        # kept for write_period, whose rows are the previous batch's last and this batch's
-        self._tips = (self._tips[2] if self._tips else None, int(np.asarray(steps)[-1]), tip) if len(tip) else None
-        keep = np.asarray(steps) % self.point_every == 0
-        if np.any(keep):
-            v, r = rows[keep, self.index["pike.v"]], rows[keep, self.index["pike.r"]]
-            values = np.column_stack([point_lateral_velocity(v, r, self.imu_distance), tip[keep]])
-            self.writer.write_signals(POINT_TOPIC, np.asarray(steps)[keep], np.asarray(t)[keep], values)
+    def end_period(self, step: int, steps: int, frequency: float) -> None:
+        """The `steps` steps up to `step` were one whole period at `frequency` (Hz)."""
+        self._periods.append((int(step), int(steps), float(frequency)))
 
-    def _period_tip(self, step: int, rows: np.ndarray) -> np.ndarray | None:
-        """The tail tip of a period's rows ending at `step` from what write_steps computed
-        for them; None where it has not (the caller computes it)."""
-        if not self._tips or "pike.joint_angle[1]" not in self.index:
-            return None  # (the body's angles from the N-CPG's signals depend on the rows' spacing)
-        before, last, tip = self._tips
-        if before is None or last != step or len(tip) != len(rows) - 1:
-            return None
-        return np.vstack([before[-1:], tip])
+    def write_rows(self, steps: np.ndarray, t: np.ndarray, rows: np.ndarray) -> None:
+        """/metrics/point and /metrics/period for the master's rows of `steps` (times `t`),
+        consecutive with the ones before, and the periods that ended since the last call."""
+        if len(rows):  # (copies: the writer reuses its arrays)
+            self._steps.append(np.array(steps))
+            self._t.append(np.array(t, float))
+            self._rows.append(rows[:, self._columns])
+        if not self._rows:
+            return
+        steps, t, rows = np.concatenate(self._steps), np.concatenate(self._t), np.concatenate(self._rows)
+        periods, self._periods = self._periods, []
+        # keep the rows from the end of the last period on (all of them if none ended): the next one's
+        keep = int(np.searchsorted(steps, periods[-1][0])) if periods else 0
+        self._steps, self._t, self._rows = [steps[keep:]], [t[keep:]], [rows[keep:]]
+        s = swim_inputs(t, rows, self.index, self.geometry)
+        new = (steps > self._points_to) & (steps % self.point_every == 0)
+        if np.any(new):
+            values = np.column_stack([point_lateral_velocity(s.v[new], s.r[new], self.imu_distance),
+                                      s.tip_x[new], s.tip_y[new]])
+            self.writer.write_signals(POINT_TOPIC, steps[new], t[new], values)
+        self._points_to = int(steps[-1])
+        groups: list[list[tuple[int, int, float]]] = []  # consecutive periods of the same steps and frequency
+        for p in periods:
+            g = groups[-1] if groups else None
+            if g and p[1:] == g[-1][1:] and p[0] - p[1] == g[-1][0]:
+                g.append(p)
+            else:
+                groups.append([p])
+        if groups:
+            values = np.vstack([self._period_values(s, np.searchsorted(steps, [p[0] for p in g]), g[0][1], g[0][2])
+                                for g in groups])
+            ends = np.array([p[0] for p in periods])
+            self.writer.write_signals(PERIOD_TOPIC, ends, t[np.searchsorted(steps, ends)], values)
 
-    def write_period(self, step: int, t: np.ndarray, rows: np.ndarray, frequency: float) -> dict:
-        """/metrics/period for the period whose rows (the first at its start) are `rows`
-        over times `t`, written at its end; returns the metrics."""
-        m = swim_metrics(swim_inputs(t, rows, self.index, self.geometry, tip=self._period_tip(step, rows)), frequency,
-                         self.mass, self.geometry.length, self.imu_distance)
-        values = []
-        for name, size, _, _ in self.fields:
-            v = m.get(name)
-            values += [np.nan] * size if v is None else list(np.atleast_1d(np.asarray(v, float)))
-        self.writer.write_signals(PERIOD_TOPIC, np.array([step]), np.array([t[-1]]), np.array([values]))
-        return m
+    def _period_values(self, s: SwimInputs, ends: np.ndarray, steps: int, frequency: float) -> np.ndarray:
+        """/metrics/period's values (a row each) of consecutive periods of `steps` steps at
+        `frequency` ending at the samples `ends` of `s`."""
+        if ends[0] < steps:  # (not from a master's consecutive rows)
+            raise ValueError(f"/metrics/period: no row at the start of the period of {steps} steps ending at "
+                             f"sample {ends[0]} of those since the last flush")
+        window = s.take(slice(ends[0] - steps, ends[-1] + 1))
+        args = (frequency, self.mass, self.geometry.length, self.imu_distance)
+        m = swim_metrics_per_period(window, steps, *args)
+        if m is None:  # not a whole number of steps: as swim_metrics has each
+            each = [swim_metrics(window.take(slice(k * steps, (k + 1) * steps + 1)), *args)
+                    for k in range(len(ends))]
+            m = {name: np.array([np.nan if e.get(name) is None else e[name] for e in each], float)
+                 for name, _, _, _ in self.fields}
+        return np.column_stack([np.asarray(m[name], float).reshape(len(ends), size)
+                                for name, size, _, _ in self.fields])
+

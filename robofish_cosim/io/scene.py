@@ -1,14 +1,16 @@
 """The fish in 3D for Foxglove: frame transforms, joint states and scene entities in
-Foxglove's well-known schemas (protobuf, encoded by foxglove-sdk).
+Foxglove's well-known schemas: the frequent ones (/tf, /joint_states) in their ROS 2
+encoding, `foxglove_msgs/msg/...` as CDR laid out once and encoded for a chunk of the
+trace at a time with numpy (io/cdr.py); the rest as protobuf, encoded by foxglove-sdk.
 
 Topics (docs/foxglove.md shows them in a layout):
 
-    /tf             foxglove.FrameTransforms, 20 Hz: world -> head (x, y, psi), head ->
+    /tf             foxglove_msgs/msg/FrameTransforms, 20 Hz: world -> head (x, y, psi), head ->
                     link1 .. link3 -> link4 (the joints, cosim/body.py), world -> fish (a
                     frame at the head's origin that keeps the world's orientation).  The
                     joint angles are the body's (`body_joint_angles`: the pike's own, to
                     round-off its com_x, com_y), not the N-CPG's new outputs
-    /joint_states   foxglove.JointStates, 10 Hz: joint1..joint4 as the N-CPG drives them
+    /joint_states   foxglove_msgs/msg/JointStates, 10 Hz: joint1..joint4 as the N-CPG drives them
                     (the /joints signals): angle (rad), rate (rad/s), acceleration
                     (rad/s2), and the servo torque (N m)
     /scene/body     foxglove.SceneUpdate, once at the start: the head (an ellipsoid), the
@@ -32,19 +34,21 @@ from __future__ import annotations
 
 import functools
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import Mapping
 
 import foxglove
 import numpy as np
 from foxglove.channels import SceneUpdateChannel
-from foxglove.messages import (ArrowPrimitive, Color, CylinderPrimitive, FrameTransforms, JointStates, LinePrimitive,
+from foxglove.messages import (ArrowPrimitive, Color, CylinderPrimitive, LinePrimitive,
                                LinePrimitiveLineType, Point3, Pose, Quaternion, SceneEntity, SceneUpdate,
                                SpherePrimitive, TextPrimitive, Timestamp, TriangleListPrimitive, Vector3)
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
 from ..task.paper import JOINTS
 from ..cosim.body import BodyGeometry
+from .cdr import CdrLayout
 
 SCENE_RATE = 20.0       # Hz: /tf, /scene/current
 JOINT_STATES_RATE = 10.0  # Hz: /joint_states
@@ -63,9 +67,35 @@ LABEL_COLOR = Color(r=1.0, g=1.0, b=1.0, a=1.0)
 IDENTITY = Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
 ORIGIN = Vector3(x=0.0, y=0.0, z=0.0)
 
-TOPICS = {"/tf": "foxglove.FrameTransforms", "/joint_states": "foxglove.JointStates",
+TOPICS = {"/tf": "foxglove_msgs/msg/FrameTransforms", "/joint_states": "foxglove_msgs/msg/JointStates",
           "/scene/body": "foxglove.SceneUpdate", "/scene/trail": "foxglove.SceneUpdate",
           "/scene/current": "foxglove.SceneUpdate"}
+
+
+_ROS2_SEPARATOR = "=" * 80
+_ROS2_DEPENDENCIES = {
+    "builtin_interfaces/Time": "int32 sec\nuint32 nanosec",
+    "geometry_msgs/Vector3": "float64 x\nfloat64 y\nfloat64 z",
+    "geometry_msgs/Quaternion": "float64 x\nfloat64 y\nfloat64 z\nfloat64 w",
+    "foxglove_msgs/FrameTransform": "builtin_interfaces/Time timestamp\nstring parent_frame_id\nstring child_frame_id\n"
+                                    "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation",
+    "foxglove_msgs/JointState": "string name\nfloat64 position\nfloat64 velocity\nfloat64 acceleration\n"
+                                "float64 effort  # N m (NaN: no servo torque recorded)",
+}
+
+
+def _ros2_schema(name: str, definition: str, dependencies: list[str]) -> foxglove.Schema:
+    """A ros2msg schema as rosbag2 writes them: the message, then each type it uses."""
+    text = "\n".join([definition] + [f"{_ROS2_SEPARATOR}\nMSG: {d}\n{_ROS2_DEPENDENCIES[d]}" for d in dependencies])
+    return foxglove.Schema(name=name, encoding="ros2msg", data=(text + "\n").encode())
+
+
+FRAME_TRANSFORMS_SCHEMA = _ros2_schema(
+    TOPICS["/tf"], "foxglove_msgs/FrameTransform[] transforms",
+    ["foxglove_msgs/FrameTransform", "builtin_interfaces/Time", "geometry_msgs/Vector3", "geometry_msgs/Quaternion"])
+JOINT_STATES_SCHEMA = _ros2_schema(
+    TOPICS["/joint_states"], "builtin_interfaces/Time timestamp\nfoxglove_msgs/JointState[] joints",
+    ["builtin_interfaces/Time", "foxglove_msgs/JointState"])
 
 
 @dataclass(frozen=True)
@@ -93,9 +123,9 @@ class SceneSpec:
 @functools.cache
 def protobuf_class(sdk_type):
     """The protobuf message class of one of foxglove-sdk's well-known types, built from the
-    schema the SDK writes (its FileDescriptorSet): the /tf and /joint_states messages are
-    filled in place from a template and serialized by protobuf (upb), a third of the
-    cost of building the SDK's objects for every message.  Returns (class, schema)."""
+    schema the SDK writes (its FileDescriptorSet): the /scene/trail message is kept and
+    filled in place, and serialized by protobuf (upb), rather than built again as the
+    SDK's objects for every message.  Returns (class, schema)."""
     schema = sdk_type.get_schema()
     pool = descriptor_pool.DescriptorPool()
     for fd in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
@@ -157,18 +187,20 @@ class SceneWriter:
     def __init__(self, context, index: Mapping[str, int], spec: SceneSpec):
         self.spec = spec
         body = spec.body
-        col = lambda names: np.array([index[n] for n in names])  # noqa: E731
+        torque = [f"pike.torque[{i}]" for i in range(1, JOINTS + 1)]
+        # the columns the scene reads, in this order
+        kept = needed_signals() + (torque if all(n in index for n in torque) else [])
+        self._columns = np.array([index[n] for n in kept])
+        col = lambda names: np.array([kept.index(n) for n in names])  # noqa: E731
         self._pose = col(["pike.x", "pike.y", "pike.psi"])
         self._current = col(["pike.current_x", "pike.current_y"])
         self._joints = {v: col([f"ncpg.{v}[{i}]" for i in range(1, JOINTS + 1)]) for v in ("theta", "dtheta", "ddtheta")}
-        torque = [f"pike.torque[{i}]" for i in range(1, JOINTS + 1)]
-        self._torque = col(torque) if all(n in index for n in torque) else None
+        self._torque = col(torque) if torque[0] in kept else None
         meta = lambda d: {"description": d}  # noqa: E731
-        tf_class, tf_schema = protobuf_class(FrameTransforms)
-        js_class, js_schema = protobuf_class(JointStates)
-        self.tf = foxglove.Channel("/tf", schema=tf_schema, message_encoding="protobuf", context=context, metadata=meta(
-            "world -> head (x, y, psi), head -> link1 .. link3 -> link4 (joints), world -> fish (head origin, world axes)"))
-        self.joint_states = foxglove.Channel("/joint_states", schema=js_schema, message_encoding="protobuf",
+        self.tf = foxglove.Channel("/tf", schema=FRAME_TRANSFORMS_SCHEMA, message_encoding="cdr", context=context,
+                                   metadata=meta("world -> head (x, y, psi), head -> link1 .. link3 -> link4 (joints), "
+                                                 "world -> fish (head origin, world axes)"))
+        self.joint_states = foxglove.Channel("/joint_states", schema=JOINT_STATES_SCHEMA, message_encoding="cdr",
                                              context=context, metadata=meta(
             "joint angle (rad), rate (rad/s), acceleration (rad/s2), servo torque (N m)"))
         self.body = SceneUpdateChannel("/scene/body", context=context, metadata=meta(
@@ -178,22 +210,40 @@ class SceneWriter:
                                       metadata=meta(f"path of the head over the last {TRAIL_SECONDS:g} s (world frame)"))
         self.current = SceneUpdateChannel("/scene/current", context=context, metadata=meta(
             f"water current: arrow of {ARROW_SCALE:g} m per m/s above the head, speed label"))
-        # message templates: what stays the same is set once, each message sets the rest
-        self._tf = tf_class()
+        # the layouts of /tf and /joint_states: what stays the same is set once, each message fills the rest
+        self._tf = CdrLayout()
+        self._tf.constant("<u4", 2 + JOINTS)  # transforms
         frames = [("world", "head"), ("world", "fish")] + \
             [("head" if b == 1 else f"link{b - 1}", f"link{b}") for b in range(1, JOINTS + 1)]
         for parent, child in frames:
-            self._tf.transforms.add(parent_frame_id=parent, child_frame_id=child).rotation.w = 1.0
-        for b in range(1, JOINTS + 1):  # joint b in the frame ahead of it
-            self._tf.transforms[1 + b].translation.x = -0.5 * body.head_length if b == 1 else -body.link_length[b - 2]
-        tfs = list(self._tf.transforms)
-        self._tf_stamps = [t.timestamp for t in tfs]
-        self._tf_moving = [t.translation for t in tfs[:2]]  # head and fish: at (x, y)
-        self._tf_turning = [tfs[0].rotation] + [t.rotation for t in tfs[2:]]  # head, link1 .. link4
-        self._js = js_class()
+            self._tf.field("<i4", "sec")
+            self._tf.field("<u4", "nanosec")
+            self._tf.string(parent)
+            self._tf.string(child)
+            if child in ("head", "fish"):  # at the head's (x, y)
+                self._tf.field("<f8", "x")
+                self._tf.field("<f8", "y")
+            else:  # joint b in the frame ahead of it
+                b = int(child[4:])
+                self._tf.constant("<f8", -0.5 * body.head_length if b == 1 else -body.link_length[b - 2])
+                self._tf.constant("<f8", 0.0)
+            for _ in range(3):  # translation z, rotation x, y
+                self._tf.constant("<f8", 0.0)
+            if child == "fish":  # the world's axes
+                self._tf.constant("<f8", 0.0)
+                self._tf.constant("<f8", 1.0)
+            else:  # head and links: turned about z
+                self._tf.field("<f8", f"qz_{child}")
+                self._tf.field("<f8", f"qw_{child}")
+        self._turning = ["head"] + [f"link{b}" for b in range(1, JOINTS + 1)]
+        self._js = CdrLayout()
+        self._js.field("<i4", "sec")
+        self._js.field("<u4", "nanosec")
+        self._js.constant("<u4", JOINTS)  # joints
         for j in range(1, JOINTS + 1):
-            self._js.joints.add(name=f"joint{j}")
-        self._js_joints = list(self._js.joints)
+            self._js.string(f"joint{j}")
+            for v in ("position", "velocity", "acceleration", "effort"):
+                self._js.field("<f8", f"{v}{j}")
         self._frames_done = 0
         self._motion = np.concatenate([self._joints[v] for v in ("theta", "dtheta", "ddtheta")])
         self._before = None  # (step, its theta, dtheta, ddtheta) of the last row written
@@ -206,17 +256,26 @@ class SceneWriter:
         self._last_current: tuple[float, float] | None = None
         self.messages_written = 0
 
+    def bytes_per_step(self) -> float:
+        """About how many bytes of messages the scene makes per communication step (the
+        trace's chunk size counts them before they are written)."""
+        spec = self.spec
+        return (self._tf.size / spec.every + self._js.size / (spec.every * spec.joint_every)
+                + 30 * spec.trail_points / spec.trail_every)
+
     def channels(self) -> list:
         return [self.tf, self.joint_states, self.body, self.trail, self.current]
 
     def write(self, step_index: np.ndarray, ns: np.ndarray, rows: np.ndarray) -> None:
-        """Rows of steps `step_index` at log times `ns` (simulation time, ns)."""
+        """The master's rows of steps `step_index` at log times `ns` (simulation time, ns),
+        consecutive with the ones before (the trace hands over a chunk's rows at a time)."""
         spec = self.spec
         step_index = np.asarray(step_index)
         if not self._body_sent and len(ns):
             self.body.log(SceneUpdate(entities=body_entities(spec.body, _stamp(ns[0]))), log_time=int(ns[0]))
             self._body_sent = True
             self.messages_written += 1
+        rows = rows[:, self._columns]
         frames = np.flatnonzero(step_index % spec.every == 0)
         if len(frames):
             fr = rows[frames]
@@ -265,36 +324,24 @@ class SceneWriter:
         """/tf (with the body's joint angles `theta`), /joint_states (every `joint_every`-th
         frame) and /scene/current at the frames' rows."""
         n = len(ns)
+        sec, nsec = np.divmod(np.asarray(ns, np.int64), 1_000_000_000)
         half = 0.5 * np.concatenate([rows[:, self._pose[2:3]], theta], axis=1)  # head, link1 .. link4
-        sz, cz = np.sin(half).tolist(), np.cos(half).tolist()
-        xy = rows[:, self._pose[:2]].tolist()
-        stamps, moving, turning = self._tf_stamps, self._tf_moving, self._tf_turning
-        message, log = self._tf, self.tf.base.log
-        for t_ns, (x, y), s, c in zip(ns, xy, sz, cz):
-            sec, nsec = divmod(t_ns, 1_000_000_000)
-            for st in stamps:
-                st.seconds, st.nanos = sec, nsec
-            for v in moving:
-                v.x, v.y = x, y
-            for r, zk, wk in zip(turning, s, c):
-                r.z, r.w = zk, wk
-            log(message.SerializeToString(), t_ns)
+        columns = {"sec": sec, "nanosec": nsec, "x": rows[:, self._pose[0]], "y": rows[:, self._pose[1]]}
+        for k, frame in enumerate(self._turning):
+            columns[f"qz_{frame}"], columns[f"qw_{frame}"] = np.sin(half[:, k]), np.cos(half[:, k])
+        deque(map(self.tf.base.log, self._tf.encode(columns), ns), maxlen=0)
         self.messages_written += n
         js = np.flatnonzero(self._frame_index(n) % self.spec.joint_every == 0)
         if len(js):
             jr = rows[js]
-            motion = jr[:, self._motion].tolist()
-            torque = jr[:, self._torque].tolist() if self._torque is not None else None
-            message, log, stamp, joints = self._js, self.joint_states.base.log, self._js.timestamp, self._js_joints
-            for i, k in enumerate(js.tolist()):
-                sec, nsec = divmod(ns[k], 1_000_000_000)
-                stamp.seconds, stamp.nanos = sec, nsec
-                m = motion[i]
-                for j, joint in enumerate(joints):
-                    joint.position, joint.velocity, joint.acceleration = m[j], m[JOINTS + j], m[2 * JOINTS + j]
-                    if torque is not None:
-                        joint.effort = torque[i][j]
-                log(message.SerializeToString(), ns[k])
+            columns = {"sec": sec[js], "nanosec": nsec[js]}
+            for j in range(JOINTS):
+                columns[f"position{j + 1}"] = jr[:, self._joints["theta"][j]]
+                columns[f"velocity{j + 1}"] = jr[:, self._joints["dtheta"][j]]
+                columns[f"acceleration{j + 1}"] = jr[:, self._joints["ddtheta"][j]]
+                columns[f"effort{j + 1}"] = jr[:, self._torque[j]] if self._torque is not None \
+                    else np.full(len(js), np.nan)
+            deque(map(self.joint_states.base.log, self._js.encode(columns), [ns[k] for k in js.tolist()]), maxlen=0)
             self.messages_written += len(js)
         current = rows[:, self._current]
         last = self._last_current

@@ -36,6 +36,11 @@ Channels (topics) and what they carry:
     /tf, /joint_states, /scene/body, /scene/trail, /scene/current
                         the 3D scene for Foxglove (io/scene.py), 20 Hz
 
+The rows are encoded a chunk at a time: `write_rows` keeps them, and the signal
+channels, the scene and the writer's row hooks (`on_rows`: the metric channels) turn
+all the rows since the last flush into messages just before the chunk is flushed, so
+that the Python work of a call is shared by a chunk's messages rather than a period's.
+
 One message per step and not one per group: the writer's cost is per message (about
 1 us each, BENCHMARKS.md "Trace"), so six groups at 100 Hz would cost a quarter of the
 run by themselves.  The signal channels are `cdr` messages with a `ros2msg` schema of
@@ -80,11 +85,11 @@ from mcap.records import Channel as _Channel, Footer as _Footer, Message as _Mes
 from mcap.stream_reader import StreamReader
 
 from ..errors import InputError
+from .cdr import CDR_LE
 from .scene import SceneSpec, SceneWriter, needed_signals
 
 DEG = 180.0 / math.pi
 J4 = range(1, 5)
-CDR_LE = b"\x00\x01\x00\x00"  # encapsulation header of little-endian plain CDR (ROS 2)
 # Chunks uncompressed: LZ4 makes the file a third smaller (2.0 instead of 3.1 MB a simulated
 # minute) but costs a run about 5 % more time, zstd more (BENCHMARKS.md, "Trace")
 COMPRESSION: MCAPCompression | None = None
@@ -314,7 +319,7 @@ class TraceWriter:
         self.flush_seconds = flush_seconds
         self.chunk_size = chunk_size
         self.closed = False
-        self.messages_written = 0
+        self._messages = 0
         self.part_path = self.path.with_name(self.path.name + ".part")
         self._values = [(f.ref, index[f.ref], f.type) for f in values]
         self._strings = strings
@@ -334,6 +339,9 @@ class TraceWriter:
                                    disable_seeking=True)
         self._w = foxglove.open_mcap(self._stream, context=self._context, writer_options=options)
         self._pending = 0  # bytes logged since the last flush
+        self._kept = 0  # rows given to write_rows and not yet encoded: the first of _kept_steps, _t, _rows
+        self._row_hooks: list = []
+        self._in_hooks = False
         self._last_ns = 0
         self._signals: dict[str, _Signals] = {}
         self._undecimated: set[str] = set()
@@ -365,9 +373,20 @@ class TraceWriter:
         self._scene = None
         if scene is not None and all(n in index for n in needed_signals()):
             self._scene = SceneWriter(self._context, index, scene)
+        # what a row adds to a chunk, to flush one at about chunk_size; room for a chunk's rows
+        self._row_bytes = sum(4 + 8 * ch.width for ch in self._signals.values() if ch.columns is not None) + \
+            (self._scene.bytes_per_step() if self._scene is not None else 0)
+        rows = min(100_000, int(self.chunk_size / max(self._row_bytes, 1.0)) + 256)
+        self._kept_steps, self._kept_t = np.empty(rows, np.int64), np.empty(rows)
+        self._kept_rows = np.empty((rows, max(index.values(), default=-1) + 1))
         for name, data in dict(metadata).items():
             self.add_metadata(name, data)
         self._flush()
+
+    @property
+    def messages_written(self) -> int:
+        """Messages handed to the MCAP writer so far (those a chunk not yet flushed waits for excluded)."""
+        return self._messages + (self._scene.messages_written if self._scene is not None else 0)
 
     # ------------------------------------------------------------------ channels
 
@@ -402,6 +421,13 @@ class TraceWriter:
         if not decimated:
             self._undecimated.add(topic)
 
+    def on_rows(self, hook) -> None:
+        """Call `hook(steps, t, rows)` with the rows given to `write_rows` since the last
+        flush (possibly none), before each chunk is flushed and before the trace is closed:
+        a channel computed from the rows writes its messages then (`write_signals`).  The
+        arrays are views of the writer's buffers: a hook copies what it keeps."""
+        self._row_hooks.append(hook)
+
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
         self._call(self._w.write_metadata, name,
                    {str(k): v if isinstance(v, str) else json.dumps(v) for k, v in data.items()})
@@ -424,29 +450,53 @@ class TraceWriter:
         payload[:, 4:] = data.view(np.uint8)
         raw, size = payload.tobytes(), payload.shape[1]
         deque(map(ch.log, [raw[i:i + size] for i in range(0, len(raw), size)], ns), maxlen=0)
-        self.messages_written += n
+        self._messages += n
         self._pending += len(raw)
         self._last_ns = max(self._last_ns, ns[-1])
 
     def write_rows(self, step_index: np.ndarray, t: np.ndarray, rows: np.ndarray) -> None:
-        """Rows of master signals after steps `step_index` (times `t`): the signal channels
-        (decimated here) and the scene."""
-        step_index, t = np.asarray(step_index), np.asarray(t, float)
-        all_ns = np.rint(t * 1e9).astype(np.int64)
-        ts, rs, ns = self._keep(step_index, t, rows, all_ns)
-        if len(ts):
-            ns = ns.tolist()
-            for ch in self._signals.values():
-                if ch.columns is not None:
-                    self._log_signals(ch, ts, ns, rs[:, ch.columns] * ch.scales)
-            if self._values:
-                self._log_values(ts, rs)
-        if self._scene is not None and len(t):
-            before = self._scene.messages_written
-            self._scene.write(step_index, all_ns, rows)
-            self.messages_written += self._scene.messages_written - before
-            self._last_ns = max(self._last_ns, int(all_ns[-1]))
+        """Rows of master signals after steps `step_index` (times `t`), consecutive with the
+        ones before: kept (copied) and written with the next chunk (module docstring)."""
+        n = len(t)
+        if n:
+            rows = np.asarray(rows, float)
+            width = self._kept_rows.shape[1]
+            if rows.ndim != 2 or len(rows) != n or (self._kept and rows.shape[1] != width):
+                raise ValueError(f"trace rows of shape {rows.shape}: expected ({n}, {width}) like the rows before")
+            if rows.shape[1] != width:  # (the first rows, or the first since a flush, set the width)
+                self._kept_rows = np.empty((len(self._kept_rows), rows.shape[1]))
+            end = self._kept + n
+            if end > len(self._kept_t):  # reused buffers: fresh memory every call costs more than the copy
+                size = max(end, 2 * len(self._kept_t), 256)
+                self._kept_steps, self._kept_t, self._kept_rows = (
+                    np.concatenate([a[:self._kept], np.empty((size - self._kept,) + a.shape[1:], a.dtype)])
+                    for a in (self._kept_steps, self._kept_t, self._kept_rows))
+            self._kept_steps[self._kept:end], self._kept_t[self._kept:end], self._kept_rows[self._kept:end] = \
+                step_index, t, rows
+            self._kept = end
+            self._pending += self._row_bytes * n
+            self._last_ns = max(self._last_ns, int(np.rint(self._kept_t[end - 1] * 1e9)))
         self._maybe_flush()
+
+    def _encode_rows(self) -> None:
+        """The kept rows into the signal channels (decimated here), the scene and the row hooks
+        (which get views of the writer's buffers, valid during the call)."""
+        k, self._kept = self._kept, 0
+        step_index, t, rows = self._kept_steps[:k], self._kept_t[:k], self._kept_rows[:k]
+        if k:
+            all_ns = np.rint(t * 1e9).astype(np.int64)
+            ts, rs, ns = self._keep(step_index, t, rows, all_ns)
+            if len(ts):
+                ns = ns.tolist()
+                for ch in self._signals.values():
+                    if ch.columns is not None:
+                        self._log_signals(ch, ts, ns, rs[:, ch.columns] * ch.scales)
+                if self._values:
+                    self._log_values(ts, rs)
+            if self._scene is not None:
+                self._scene.write(step_index, all_ns, rows)
+        for hook in self._row_hooks:
+            hook(step_index, t, rows)
 
     def _log_values(self, t: np.ndarray, rows: np.ndarray) -> None:
         """One /fmu/values message per row, each value as its FMI type (a String from its code)."""
@@ -483,7 +533,7 @@ class TraceWriter:
         ns = int(round(t * 1e9))
         data = json.dumps(msg).encode()
         self._json[topic].base.log(data, ns)
-        self.messages_written += 1
+        self._messages += 1
         self._pending += len(data)
         self._last_ns = max(self._last_ns, ns)
         self._maybe_flush()
@@ -494,7 +544,7 @@ class TraceWriter:
         sec, nsec = divmod(ns, 1_000_000_000)
         self._log_channel.log(Log(timestamp=Timestamp(sec, nsec), level=LOG_LEVELS[level], name=name,
                                   message=message), log_time=ns)
-        self.messages_written += 1
+        self._messages += 1
         self._pending += len(message) + 32
         self._last_ns = max(self._last_ns, ns)
         self._maybe_flush()
@@ -513,12 +563,26 @@ class TraceWriter:
             raise self._stream.error
         return out
 
+    def flush(self) -> None:
+        """Write the rows kept so far and flush the chunk to the file now."""
+        self._flush()
+
     def _flush(self) -> None:
+        self._write_kept()
         self._call(self._w.flush)
         self._pending = 0
         self._last_flush = _time.monotonic()
 
+    def _write_kept(self) -> None:
+        self._in_hooks = True  # what the rows make waits for this flush
+        try:
+            self._encode_rows()
+        finally:
+            self._in_hooks = False
+
     def _maybe_flush(self) -> None:
+        if self._in_hooks:
+            return
         if self._pending >= self.chunk_size or _time.monotonic() - self._last_flush >= self.flush_seconds:
             self._flush()
 
@@ -537,6 +601,7 @@ class TraceWriter:
             return
         self.closed = True
         try:
+            self._write_kept()
             if self._stream.error is None:
                 level = {"complete": "info", "stopped": "info", "interrupted": "warning"}.get(status, "error")
                 self.write_log(self._last_ns / 1e9, level,
