@@ -413,3 +413,20 @@ def test_two_identical_runs_compare_identical(tmp_path):
     res = subprocess.run([sys.executable, str(ROOT / "tools" / "compare_runs.py"), str(tmp_path / "a"),
                           str(tmp_path / "b")], capture_output=True, text=True, cwd=ROOT)
     assert res.returncode == 0 and res.stdout.startswith("identical:"), res.stdout + res.stderr
+
+
+def test_rows_are_copied_when_given_and_must_keep_their_width(recorded, tmp_path):
+    """The writer encodes rows a chunk later: what the caller does to its array after
+    write_rows does not reach the trace; rows of another width are refused, saying so."""
+    swim, index, _, _, _ = recorded
+    steps = np.arange(1, len(swim) + 1)
+    rows = swim.rows.copy()
+    with TraceWriter(tmp_path / "c.mcap", index) as w:
+        w.write_rows(steps[:10], swim.t[:10], rows[:10])
+        rows[:10] = np.nan  # the caller reuses its array
+        width = rows.shape[1]
+        with pytest.raises(ValueError, match=rf"shape \(2, {width - 1}\): expected \(2, {width}\) like the rows before"):
+            w.write_rows(steps[10:12], swim.t[10:12], rows[10:12, :-1])
+        w.write_rows(steps[10:], swim.t[10:], rows[10:])
+    tab = read_trace(tmp_path / "c.mcap").table("/head/state")
+    assert np.array_equal(tab["u"], swim.u) and np.array_equal(tab["t"], swim.t)
