@@ -221,6 +221,9 @@ def test_a_missing_trace_or_topic_is_one_line(tmp_path, capsys, earlier_run):
         f"robofish trace info: {tmp_path / 'none.mcap'}: No such file or directory"
     assert cli(["trace", "csv", str(earlier_run / "trace.mcap"), "--topic", "/nope"]) == 2
     assert "no topic '/nope' (topics: /cpg/command" in one_line(capsys, "robofish trace csv:")
+    for topic, schema in (("/tf", "foxglove_msgs/msg/FrameTransforms"), ("/scene/body", "foxglove.SceneUpdate")):
+        assert cli(["trace", "csv", str(earlier_run / "trace.mcap"), "--topic", topic]) == 2  # the scene's: no table
+        assert f"topic '{topic}' holds {schema} messages" in one_line(capsys, "robofish trace csv:")
 
 
 def test_ctrl_c_while_a_verb_starts_is_one_line(monkeypatch, capsys):

@@ -46,14 +46,22 @@ def _assert_same(batch: dict, each: list[dict]) -> None:
 
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), length=st.integers(2, 150), k=st.integers(1, 6),
-       shorter=st.booleans(), current=st.sampled_from([0.0, 0.07]), still=st.booleans(), servo=st.booleans())
-def test_per_period_metrics_are_swim_metrics_of_each_window(seed, length, k, shorter, current, still, servo):
-    """Windows of one whole period (f = 1 / (length h)) or shorter than one (a lower f):
-    each metric as `swim_metrics` has it for the window alone, None as NaN."""
+       shorter=st.booleans(), current=st.sampled_from([0.0, 0.07]), still=st.booleans(), servo=st.booleans(),
+       start=st.sampled_from([0.0, 1000.0, 20000.0]), off=st.sampled_from([0.0, 5e-7, -5e-7, 1e-5]))
+def test_per_period_metrics_are_swim_metrics_of_each_window(seed, length, k, shorter, current, still, servo, start,
+                                                            off):
+    """Windows of one whole period (f = 1 / (length h)) or shorter than one (a lower f),
+    late in a run too: each metric as `swim_metrics` has it for the window alone, None as
+    NaN; a period a little shorter than the window (`off` > 0, relative) is left to
+    swim_metrics, a little longer is a window shorter than its period."""
     rng = np.random.default_rng(seed)
     s = _random_swim(rng, k * length + 1 + int(rng.integers(0, length)), current, still, servo)  # a spare tail
-    f = 1.0 / (length * H) * (rng.uniform(0.3, 0.95) if shorter else 1.0)
+    s = SwimInputs(**{**{f: getattr(s, f) for f in s.__dataclass_fields__}, "t": start + s.t})
+    f = 1.0 / (length * H) * (rng.uniform(0.3, 0.95) if shorter else 1.0 + off)
     batch = swim_metrics_per_period(s, length, f, 2.5, 0.9, 0.03)
+    if off > 0 and not shorter:  # the period ends inside the window: swim_metrics interpolates there
+        assert batch is None
+        return
     assert batch is not None
     windows = (len(s.t) - 1) // length
     each = [swim_metrics(s.take(slice(i * length, (i + 1) * length + 1)), f, 2.5, 0.9, 0.03) for i in range(windows)]

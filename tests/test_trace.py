@@ -424,9 +424,46 @@ def test_rows_are_copied_when_given_and_must_keep_their_width(recorded, tmp_path
     with TraceWriter(tmp_path / "c.mcap", index) as w:
         w.write_rows(steps[:10], swim.t[:10], rows[:10])
         rows[:10] = np.nan  # the caller reuses its array
+        w.flush()  # (nothing kept: still the width of the index)
         width = rows.shape[1]
-        with pytest.raises(ValueError, match=rf"shape \(2, {width - 1}\): expected \(2, {width}\) like the rows before"):
+        with pytest.raises(ValueError, match=rf"shape \(2, {width - 1}\) with \(2,\) step indices: expected "
+                                             rf"\(2, at least {width}\)"):
             w.write_rows(steps[10:12], swim.t[10:12], rows[10:12, :-1])
+        with pytest.raises(ValueError, match=r"with \(1,\) step indices: expected \(2, at least"):
+            w.write_rows(steps[10:11], swim.t[10:12], rows[10:12])
         w.write_rows(steps[10:], swim.t[10:], rows[10:])
     tab = read_trace(tmp_path / "c.mcap").table("/head/state")
     assert np.array_equal(tab["u"], swim.u) and np.array_equal(tab["t"], swim.t)
+
+
+def test_events_do_not_encode_the_kept_rows_and_a_failing_hook_still_finishes_the_trace(recorded, tmp_path):
+    """Only write_rows, flush and close turn the kept rows into messages (an event may come
+    from inside a step, within a Ctrl-C's reach); a row hook that fails at the close leaves
+    a finished trace that says so, and the error is raised."""
+    swim, index, _, _, _ = recorded
+    steps = np.arange(1, len(swim) + 1)
+    calls = []
+    w = TraceWriter(tmp_path / "h.mcap", index, flush_seconds=0.0)
+
+    def hook(s, t, rows):
+        calls.append(len(t))
+        if len(calls) == 3:
+            raise RuntimeError("the hook's bug")
+    w.on_rows(hook)
+    w.write_rows(steps[:50], swim.t[:50], swim.rows[:50])  # due at once: flushed
+    assert calls == [50]
+    w._last_flush = time.monotonic() + 3600  # (not due again)
+    w.write_rows(steps[50:80], swim.t[50:80], swim.rows[50:80])
+    w._last_flush = 0.0  # due: but an event's flush leaves the kept rows alone
+    w.write_event(0.75, "test", "an event")
+    assert calls == [50]
+    w.flush()
+    assert calls == [50, 30]
+    w._last_flush = time.monotonic() + 3600
+    w.write_rows(steps[80:], swim.t[80:], swim.rows[80:])
+    with pytest.raises(RuntimeError, match="the hook's bug"):
+        w.close()
+    tr = read_trace(tmp_path / "h.mcap")
+    assert tr.complete and not (tmp_path / "h.mcap.part").exists()
+    assert tr.metadata["run_end"] == {"status": "failed", "error": "writing the trace's rows: RuntimeError: the hook's bug"}
+    assert np.array_equal(tr.table("/head/state")["t"], swim.t)  # the signals were written before the hook

@@ -110,39 +110,36 @@ def tail_tip(t: np.ndarray, rows: np.ndarray, index: Mapping[str, int], geometry
                         geometry)[:, -1]
 
 
+#: What `swim_inputs` reads: the pike's scalar signals, and the per-joint ones (4 each) by
+#: their SwimInputs field (the servo ones where the system has servos)
+SWIM_SCALARS = ("x", "y", "psi", "u", "v", "r", "vx", "vy", "current_x", "current_y", "hydro_work")
+SWIM_JOINT_ARRAYS = {"work": "pike.work", "positive_work": "pike.positive_work",
+                     "electrical_energy": "servo.electrical_energy", "saturated_time": "servo.saturated_time",
+                     "thermal_load": "servo.thermal_load"}
+
+
 def swim_input_signals(index: Mapping[str, int]) -> list[str]:
     """The recorded signals `swim_inputs` (and `tail_tip`) read, of those `index` has: a
     caller that keeps rows for them alone keeps these columns."""
-    scalars = {f"pike.{k}" for k in ("x", "y", "psi", "u", "v", "r", "vx", "vy", "current_x", "current_y",
-                                     "hydro_work")}
-    arrays = {"pike.work", "pike.positive_work", "pike.joint_angle", "servo.electrical_energy",
-              "servo.saturated_time", "servo.thermal_load"}
-    if "pike.joint_angle[1]" not in index:
+    scalars = {f"pike.{k}" for k in SWIM_SCALARS}
+    arrays = set(SWIM_JOINT_ARRAYS.values()) | {"pike.joint_angle"}
+    if "pike.joint_angle[1]" not in index:  # tail_tip's angles from the N-CPG's signals
         arrays |= {"ncpg.theta", "ncpg.dtheta", "ncpg.ddtheta"}
     return [n for n in index if n in scalars or n.split("[")[0] in arrays]
 
 
-def swim_inputs(t: np.ndarray, rows: np.ndarray, index: Mapping[str, int], geometry,
-                tip: np.ndarray | None = None) -> SwimInputs:
+def swim_inputs(t: np.ndarray, rows: np.ndarray, index: Mapping[str, int], geometry) -> SwimInputs:
     """The signals `task.metrics.swim_metrics` reads, from a system's recorded rows (first
     row: the state at the window's start): the pose, velocities and current of the pike,
-    the fin's trailing edge (`body.chain_points` at the pike's joint angles, or at the
-    body's angles from the N-CPG's signals where the pike does not record its own), the
-    pike's energy integrals and, with servos, their electrical energy, time at the limit
-    and winding temperature.  `geometry`: the `body.BodyGeometry` simulated; `tip`: the
-    rows' `tail_tip` where the caller has it already."""
-    col = lambda ref: rows[:, index[ref]]  # noqa: E731
+    the fin's trailing edge (`tail_tip`), the pike's energy integrals and, with servos,
+    their electrical energy, time at the limit and winding temperature.  `geometry`: the
+    `body.BodyGeometry` simulated."""
     joints = lambda ref: rows[:, [index[f"{ref}[{i}]"] for i in range(1, JOINTS + 1)]]  # noqa: E731
-    if tip is None:
-        tip = tail_tip(t, rows, index, geometry)
-    servo = "servo.electrical_energy[1]" in index
-    return SwimInputs(
-        t=np.asarray(t, float), **{k: col(f"pike.{k}") for k in ("x", "y", "psi", "u", "v", "r", "vx", "vy",
-                                                                   "current_x", "current_y", "hydro_work")},
-        tip_x=tip[:, 0], tip_y=tip[:, 1], work=joints("pike.work"), positive_work=joints("pike.positive_work"),
-        electrical_energy=joints("servo.electrical_energy") if servo else None,
-        saturated_time=joints("servo.saturated_time") if "servo.saturated_time[1]" in index else None,
-        thermal_load=joints("servo.thermal_load") if "servo.thermal_load[1]" in index else None)
+    tip = tail_tip(t, rows, index, geometry)
+    per_joint = {k: joints(ref) if f"{ref}[1]" in index or ref.startswith("pike.") else None  # servo ones: if any
+                 for k, ref in SWIM_JOINT_ARRAYS.items()}
+    return SwimInputs(t=np.asarray(t, float), **{k: rows[:, index[f"pike.{k}"]] for k in SWIM_SCALARS},
+                      tip_x=tip[:, 0], tip_y=tip[:, 1], **per_joint)
 
 
 class PikeSystem:

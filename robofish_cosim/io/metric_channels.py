@@ -63,8 +63,10 @@ class MetricChannels:
     ends come with `end_period`; both channels are written when the trace flushes a
     chunk (and when it closes), in one pass over the rows since: the period metrics of a
     whole chunk cost a handful of numpy calls (`swim_metrics_per_period`) instead of some
-    hundred for each period, and a run killed loses no more of them than of any other
-    channel (the chunk not flushed)."""
+    hundred for each period.  A period's metrics go with the chunk after its last row at
+    the latest (a chunk that fills up within the period's last rows is flushed before the
+    period is known to have ended): a killed run's trace may have a period's rows and not
+    yet its metrics."""
 
     def __init__(self, writer: TraceWriter, index: Mapping[str, int], geometry: BodyGeometry, mass: float,
                  imu_distance: float, point_every: int = 1):
@@ -104,6 +106,8 @@ class MetricChannels:
             self._steps.append(np.array(steps))
             self._t.append(np.array(t, float))
             self._rows.append(rows[:, self._columns])
+        elif not self._periods:
+            return  # nothing new
         if not self._rows:
             return
         steps, t, rows = np.concatenate(self._steps), np.concatenate(self._t), np.concatenate(self._rows)
@@ -126,17 +130,18 @@ class MetricChannels:
             else:
                 groups.append([p])
         if groups:
-            values = np.vstack([self._period_values(s, np.searchsorted(steps, [p[0] for p in g]), g[0][1], g[0][2])
-                                for g in groups])
+            values = np.vstack([self._period_values(s, steps, g) for g in groups])
             ends = np.array([p[0] for p in periods])
             self.writer.write_signals(PERIOD_TOPIC, ends, t[np.searchsorted(steps, ends)], values)
 
-    def _period_values(self, s: SwimInputs, ends: np.ndarray, steps: int, frequency: float) -> np.ndarray:
-        """/metrics/period's values (a row each) of consecutive periods of `steps` steps at
-        `frequency` ending at the samples `ends` of `s`."""
-        if ends[0] < steps:  # (not from a master's consecutive rows)
-            raise ValueError(f"/metrics/period: no row at the start of the period of {steps} steps ending at "
-                             f"sample {ends[0]} of those since the last flush")
+    def _period_values(self, s: SwimInputs, rows_steps: np.ndarray,
+                       periods: list[tuple[int, int, float]]) -> np.ndarray:
+        """/metrics/period's values (a row each) of consecutive periods (last step, steps,
+        frequency) of the same steps and frequency, from the samples `s` of `rows_steps`."""
+        (end, steps, frequency), ends = periods[0], np.searchsorted(rows_steps, [p[0] for p in periods])
+        if ends[0] < steps or rows_steps[ends[0] - steps] != end - steps:  # (rows not from one master's steps)
+            raise ValueError(f"/metrics/period: the trace has no row of step {end - steps}, where the period of "
+                             f"{steps} steps ending at step {end} started")
         window = s.take(slice(ends[0] - steps, ends[-1] + 1))
         args = (frequency, self.mass, self.geometry.length, self.imu_distance)
         m = swim_metrics_per_period(window, steps, *args)

@@ -254,7 +254,6 @@ class SceneWriter:
         self._trail_points = self._trail.entities[0].lines[0].points
         self._trail_end: tuple[float, float] | None = None
         self._last_current: tuple[float, float] | None = None
-        self.messages_written = 0
 
     def bytes_per_step(self) -> float:
         """About how many bytes of messages the scene makes per communication step (the
@@ -274,7 +273,6 @@ class SceneWriter:
         if not self._body_sent and len(ns):
             self.body.log(SceneUpdate(entities=body_entities(spec.body, _stamp(ns[0]))), log_time=int(ns[0]))
             self._body_sent = True
-            self.messages_written += 1
         rows = rows[:, self._columns]
         frames = np.flatnonzero(step_index % spec.every == 0)
         if len(frames):
@@ -303,7 +301,6 @@ class SceneWriter:
                 self.trail.base.log(self._trail.SerializeToString(), t_ns)
                 if head:
                     del points[-1]
-                self.messages_written += 1
 
     def _body_theta(self, step_index, rows, frames, fr) -> np.ndarray:
         """The body's joint angles at the frames' rows (cosim/body.py, `body_joint_angles`):
@@ -330,7 +327,6 @@ class SceneWriter:
         for k, frame in enumerate(self._turning):
             columns[f"qz_{frame}"], columns[f"qw_{frame}"] = np.sin(half[:, k]), np.cos(half[:, k])
         deque(map(self.tf.base.log, self._tf.encode(columns), ns), maxlen=0)
-        self.messages_written += n
         js = np.flatnonzero(self._frame_index(n) % self.spec.joint_every == 0)
         if len(js):
             jr = rows[js]
@@ -342,7 +338,6 @@ class SceneWriter:
                 columns[f"effort{j + 1}"] = jr[:, self._torque[j]] if self._torque is not None \
                     else np.full(len(js), np.nan)
             deque(map(self.joint_states.base.log, self._js.encode(columns), [ns[k] for k in js.tolist()]), maxlen=0)
-            self.messages_written += len(js)
         current = rows[:, self._current]
         last = self._last_current
         if last is not None and np.all(np.abs(current - last).sum(axis=1) <= 1e-4):
@@ -352,7 +347,6 @@ class SceneWriter:
             if last is None or abs(cx - last[0]) + abs(cy - last[1]) > 1e-4:
                 self.current.log(self._current_update(_stamp(ns[k]), cx, cy), log_time=ns[k])
                 self._last_current = (cx, cy)
-                self.messages_written += 1
 
     def _frame_index(self, n: int) -> np.ndarray:
         """Running numbers of the next n frames (for the joint states' rate)."""

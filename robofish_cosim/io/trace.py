@@ -46,7 +46,7 @@ One message per step and not one per group: the writer's cost is per message (ab
 run by themselves.  The signal channels are `cdr` messages with a `ros2msg` schema of
 float64 fields only (`t`, the simulation time in s, first; fixed-size arrays for the
 per-joint fields), so each message is 4 header bytes and the numbers: encoded for a
-whole swimming period at once with numpy, and readable by Foxglove (message paths such
+chunk's rows at once with numpy, and readable by Foxglove (message paths such
 as /signals.u, /signals.theta[0]), by mcap-ros2-support and by `read_trace` (which
 decodes a whole topic in one numpy call).  Each field's unit is in the schema's comment
 and in the channel's metadata (`units`, JSON; `groups` lists the groups' fields), so
@@ -126,6 +126,16 @@ def ros2msg(schema: str, description: str, columns: Sequence[Column],
             lines.append(f"# {headings[i]}")
         lines.append(f"float64{f'[{c.size}]' if c.size > 1 else ''} {c.name}  # {c.description} ({c.unit})")
     return "\n".join(lines) + "\n"
+
+
+def _is_signal_schema(text: str) -> bool:
+    """Whether a ros2msg definition is a signal channel's (float64 fields only, as `ros2msg`
+    writes them), which `read_trace` decodes into a table; the scene's are not."""
+    try:
+        parse_ros2msg(text)
+        return True
+    except ValueError:
+        return False
 
 
 def parse_ros2msg(text: str) -> list[tuple[str, int]]:
@@ -319,7 +329,6 @@ class TraceWriter:
         self.flush_seconds = flush_seconds
         self.chunk_size = chunk_size
         self.closed = False
-        self._messages = 0
         self.part_path = self.path.with_name(self.path.name + ".part")
         self._values = [(f.ref, index[f.ref], f.type) for f in values]
         self._strings = strings
@@ -341,7 +350,7 @@ class TraceWriter:
         self._pending = 0  # bytes logged since the last flush
         self._kept = 0  # rows given to write_rows and not yet encoded: the first of _kept_steps, _t, _rows
         self._row_hooks: list = []
-        self._in_hooks = False
+        self._encoding = False  # the kept rows are being written: what they make waits for this flush
         self._last_ns = 0
         self._signals: dict[str, _Signals] = {}
         self._undecimated: set[str] = set()
@@ -374,19 +383,14 @@ class TraceWriter:
         if scene is not None and all(n in index for n in needed_signals()):
             self._scene = SceneWriter(self._context, index, scene)
         # what a row adds to a chunk, to flush one at about chunk_size; room for a chunk's rows
-        self._row_bytes = sum(4 + 8 * ch.width for ch in self._signals.values() if ch.columns is not None) + \
-            (self._scene.bytes_per_step() if self._scene is not None else 0)
+        self._row_bytes = sum(4 + 8 * ch.width for ch in self._signals.values() if ch.columns is not None) / \
+            self.decimation + (self._scene.bytes_per_step() if self._scene is not None else 0)
         rows = min(100_000, int(self.chunk_size / max(self._row_bytes, 1.0)) + 256)
         self._kept_steps, self._kept_t = np.empty(rows, np.int64), np.empty(rows)
-        self._kept_rows = np.empty((rows, max(index.values(), default=-1) + 1))
+        self._kept_rows = np.empty((rows, max(index.values(), default=-1) + 1))  # the columns the index names
         for name, data in dict(metadata).items():
             self.add_metadata(name, data)
         self._flush()
-
-    @property
-    def messages_written(self) -> int:
-        """Messages handed to the MCAP writer so far (those a chunk not yet flushed waits for excluded)."""
-        return self._messages + (self._scene.messages_written if self._scene is not None else 0)
 
     # ------------------------------------------------------------------ channels
 
@@ -424,8 +428,9 @@ class TraceWriter:
     def on_rows(self, hook) -> None:
         """Call `hook(steps, t, rows)` with the rows given to `write_rows` since the last
         flush (possibly none), before each chunk is flushed and before the trace is closed:
-        a channel computed from the rows writes its messages then (`write_signals`).  The
-        arrays are views of the writer's buffers: a hook copies what it keeps."""
+        a channel computed from the rows writes its messages then (`write_signals`, nothing
+        else of the writer).  The arrays are views of the writer's buffers: a hook copies
+        what it keeps."""
         self._row_hooks.append(hook)
 
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
@@ -450,7 +455,6 @@ class TraceWriter:
         payload[:, 4:] = data.view(np.uint8)
         raw, size = payload.tobytes(), payload.shape[1]
         deque(map(ch.log, [raw[i:i + size] for i in range(0, len(raw), size)], ns), maxlen=0)
-        self._messages += n
         self._pending += len(raw)
         self._last_ns = max(self._last_ns, ns[-1])
 
@@ -461,10 +465,9 @@ class TraceWriter:
         if n:
             rows = np.asarray(rows, float)
             width = self._kept_rows.shape[1]
-            if rows.ndim != 2 or len(rows) != n or (self._kept and rows.shape[1] != width):
-                raise ValueError(f"trace rows of shape {rows.shape}: expected ({n}, {width}) like the rows before")
-            if rows.shape[1] != width:  # (the first rows, or the first since a flush, set the width)
-                self._kept_rows = np.empty((len(self._kept_rows), rows.shape[1]))
+            if rows.ndim != 2 or len(rows) != n or np.shape(step_index) != (n,) or rows.shape[1] < width:
+                raise ValueError(f"trace rows of shape {rows.shape} with {np.shape(step_index)} step indices: "
+                                 f"expected ({n}, at least {width}) with ({n},), a column for every signal named")
             end = self._kept + n
             if end > len(self._kept_t):  # reused buffers: fresh memory every call costs more than the copy
                 size = max(end, 2 * len(self._kept_t), 256)
@@ -472,15 +475,17 @@ class TraceWriter:
                     np.concatenate([a[:self._kept], np.empty((size - self._kept,) + a.shape[1:], a.dtype)])
                     for a in (self._kept_steps, self._kept_t, self._kept_rows))
             self._kept_steps[self._kept:end], self._kept_t[self._kept:end], self._kept_rows[self._kept:end] = \
-                step_index, t, rows
+                step_index, t, rows[:, :width]
             self._kept = end
             self._pending += self._row_bytes * n
             self._last_ns = max(self._last_ns, int(np.rint(self._kept_t[end - 1] * 1e9)))
-        self._maybe_flush()
+        self._maybe_flush(rows=True)
 
     def _encode_rows(self) -> None:
         """The kept rows into the signal channels (decimated here), the scene and the row hooks
-        (which get views of the writer's buffers, valid during the call)."""
+        (which get views of the writer's buffers, valid during the call).  The rows count as
+        written from the start: an exception on the way loses the rest of them, it does not
+        write any of them twice."""
         k, self._kept = self._kept, 0
         step_index, t, rows = self._kept_steps[:k], self._kept_t[:k], self._kept_rows[:k]
         if k:
@@ -533,7 +538,6 @@ class TraceWriter:
         ns = int(round(t * 1e9))
         data = json.dumps(msg).encode()
         self._json[topic].base.log(data, ns)
-        self._messages += 1
         self._pending += len(data)
         self._last_ns = max(self._last_ns, ns)
         self._maybe_flush()
@@ -544,7 +548,6 @@ class TraceWriter:
         sec, nsec = divmod(ns, 1_000_000_000)
         self._log_channel.log(Log(timestamp=Timestamp(sec, nsec), level=LOG_LEVELS[level], name=name,
                                   message=message), log_time=ns)
-        self._messages += 1
         self._pending += len(message) + 32
         self._last_ns = max(self._last_ns, ns)
         self._maybe_flush()
@@ -574,14 +577,19 @@ class TraceWriter:
         self._last_flush = _time.monotonic()
 
     def _write_kept(self) -> None:
-        self._in_hooks = True  # what the rows make waits for this flush
+        if self._encoding:  # (a hook's write_signals, or a flush from within a hook)
+            return
+        self._encoding = True
         try:
             self._encode_rows()
         finally:
-            self._in_hooks = False
+            self._encoding = False
 
-    def _maybe_flush(self) -> None:
-        if self._in_hooks:
+    def _maybe_flush(self, rows: bool = False) -> None:
+        """Flush a chunk when one is full or due.  Only `write_rows` (rows=True) flushes
+        while rows are kept: the events' calls, which may come from inside a step or a
+        Ctrl-C's reach, never run the rows' encoding."""
+        if self._encoding or (self._kept and not rows):
             return
         if self._pending >= self.chunk_size or _time.monotonic() - self._last_flush >= self.flush_seconds:
             self._flush()
@@ -600,8 +608,13 @@ class TraceWriter:
         if self.closed:
             return
         self.closed = True
+        failure = None
         try:
-            self._write_kept()
+            try:
+                self._write_kept()
+            except BaseException as e:  # the trace is still finished, saying so; raised again below
+                failure = e
+                status, error = "failed", f"writing the trace's rows: {type(e).__name__}: {e}"
             if self._stream.error is None:
                 level = {"complete": "info", "stopped": "info", "interrupted": "warning"}.get(status, "error")
                 self.write_log(self._last_ns / 1e9, level,
@@ -618,6 +631,8 @@ class TraceWriter:
             self._file.close()
         os.replace(self.part_path, self.path)
         self.finished = True
+        if failure is not None:
+            raise failure
 
     def __enter__(self):
         return self
@@ -702,7 +717,7 @@ class Trace:
             return {"t": tab["t"], **{f: tab[f] for f in fields}}
         ch = self._channel(topic)
         payloads = self.records[topic][1]
-        if ch["encoding"] == "cdr" and ch["schema_encoding"] == "ros2msg":
+        if ch["encoding"] == "cdr" and ch["schema_encoding"] == "ros2msg" and _is_signal_schema(ch["schema"]):
             return _decode_cdr(ch["schema"], payloads, f"{self.path}: {topic}")
         if ch["encoding"] != "json":
             raise TopicError(f"{self.path}: topic '{topic}' holds {ch['schema_name']} messages "
@@ -823,11 +838,11 @@ def info(path: str | Path) -> str:
         for k, v in md.items():
             v = v.replace("\n", " | ")
             lines.append(f"    {k}: {v if len(v) < 200 else v[:197] + '...'}")
-    lines.append(f"  {'topic':<16} {'schema':<26} {'encoding':<9} {'messages':>9}  time range (s)")
+    lines.append(f"  {'topic':<16} {'schema':<34} {'encoding':<9} {'messages':>9}  time range (s)")
     for topic, ch in tr.channels.items():
         times = tr.records[topic][0]
         rng = f"{times[0] / 1e9:.3f} .. {times[-1] / 1e9:.3f}" if times else "-"
-        lines.append(f"  {topic:<16} {ch['schema_name']:<26} {ch['encoding']:<9} {len(times):>9}  {rng}")
+        lines.append(f"  {topic:<16} {ch['schema_name']:<34} {ch['encoding']:<9} {len(times):>9}  {rng}")
     by_channel: dict[str, list[str]] = {}
     for group, (channel, _fields) in tr.views.items():
         if group not in tr.channels:

@@ -354,7 +354,8 @@ def swim_metrics_per_period(s: SwimInputs, length: int, frequency: float, mass: 
     if frequency > 0:  # as Window.of: n whole periods from t0; at most one, ending on the last sample
         period = 1.0 / frequency
         n = np.floor((tl - t0) / period + 1e-9)
-        if np.any(n > 1) or np.any((n == 1) & (np.abs(t0 + period - tl) > 1e-9 * np.maximum(1.0, np.abs(tl)))):
+        # the period's end on the last sample to round-off (swim_metrics would interpolate elsewhere)
+        if np.any(n > 1) or np.any((n == 1) & (np.abs(t0 + period - tl) > 16 * np.spacing(np.maximum(1.0, tl)))):
             return None
         duration = np.where(n == 1, period, tl - t0)
     else:
