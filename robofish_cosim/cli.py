@@ -297,6 +297,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "literature-bounded pike, unsteady fin, standard servos, RoboFish/PikeNCPG-v1)")
     p.add_argument("--seeds", default=None, metavar="SEEDS",
                    help="train once per seed (0-31, 0,3,7) into OUT/seed<S>/ on local workers or Ray; OUT/seeds.csv")
+    p.add_argument("--hyperparameters", default=None, metavar="FILE",
+                   help="DQNConfig fields from a JSON file: `robofish tune`'s best_config.json, or an object of "
+                        "fields (--episodes and --seed win over the file's)")
     _execution_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_lazy("experiments.optimisation", "train_command"))

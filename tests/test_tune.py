@@ -272,3 +272,40 @@ def test_optuna_missing_is_one_line(tmp_path, capsys, monkeypatch):
     assert "Traceback" not in text + err and line.startswith("robofish tune: Optuna is not installed")
     assert "robofish-cosim[tune]" in line
     assert not out.exists()
+
+
+def test_train_takes_the_best_config_and_reproduces_its_trial(tmp_path, capsys):
+    """`robofish train --hyperparameters best_config.json` trains with the best trial's
+    DQNConfig: with the trial's seed it is the trial's training again, to the last digit."""
+    from agents.checkpoint import read_checkpoint
+    out = tmp_path / "out"
+    run_tune(tiny(tmp_path), out, Executor.serial())
+    best = json.loads((out / "best_config.json").read_text())
+    again = tmp_path / "again"
+    assert cli(["train", "--hyperparameters", str(out / "best_config.json"), "--seed", "0", "--out", str(again),
+                "--quiet"]) == 0
+    assert f"hyperparameters from {out / 'best_config.json'}: episodes = 2" in capsys.readouterr().out
+    config = read_checkpoint(again / "agent.pt")["config"]
+    for name in ("learning_rate", "gamma", "hidden_sizes", "episodes", "max_episode_steps", "batch_size"):
+        assert config[name] == best["config"][name], name
+    trial = json.loads((out / best["trained"][0] / "best_params.json").read_text())
+    mine = json.loads((again / "best_params.json").read_text())
+    assert mine["amplitudes_deg"] == trial["amplitudes_deg"] and mine["reward"] == trial["reward"]
+
+
+@pytest.mark.parametrize("content, expected", [
+    ('{"config": {"learning_rate": -1}}', "config.learning_rate = -1: expected a number in (0, 1]"),
+    ('{"learning_rate": 0.01, "momentum": 0.9}', "momentum = 0.9: expected a DQNConfig hyperparameter: one of "),
+    ('{"hidden_sizes": [64, 0]}', "hidden_sizes[1] = 0: expected a whole number"),
+    ("[1, 2]", "(the file) = [1, 2]: expected a JSON object of DQNConfig fields"),
+    ("{learning_rate: 1}", "not a JSON file (Expecting property name"),
+])
+def test_a_bad_hyperparameter_file_is_one_line(tmp_path, capsys, content, expected):
+    f = tmp_path / "h.json"
+    f.write_text(content)
+    assert cli(["train", "--hyperparameters", str(f), "--episodes", "1", "--out", str(tmp_path / "o"),
+                "--quiet"]) == 2
+    out, err = capsys.readouterr()
+    (line,) = [ln for ln in (out + err).splitlines() if ln.startswith("robofish train:")]
+    assert "Traceback" not in out + err and line.startswith(f"robofish train: {f}: ") and expected in line, line
+    assert not (tmp_path / "o").exists()

@@ -171,13 +171,15 @@ def speed_comparison(best: dict, out_png: Path, env_kw: dict[str, Any] | None = 
     return write_figure(fig, out_png, dpi=110)
 
 
-def train_one(out: Path, seed: int, episodes: int, kw: dict[str, Any], progress: bool) -> dict:
+def train_one(out: Path, seed: int, episodes: int, kw: dict[str, Any], progress: bool,
+              hyperparameters: dict[str, Any] | None = None) -> dict:
     """One DQN training into `out` (locked): agent.pt, best_params.json (re-measured steady),
-    training.csv, the training curve and the speed comparison.  Returns best_params.json's
-    content and the training's steps and wall time."""
+    training.csv, the training curve and the speed comparison.  `hyperparameters`: DQNConfig
+    fields other than the defaults (`tune_file.load_hyperparameters`).  Returns
+    best_params.json's content and the training's steps and wall time."""
     from agents.dqn import DQNConfig, make_env_fn, train
     from ..figures.training import plot_training_curve
-    cfg = DQNConfig(episodes=episodes, seed=seed, progress=progress)
+    cfg = DQNConfig.from_dict({**(hyperparameters or {}), "episodes": episodes, "seed": seed, "progress": progress})
     with OutputFolder(out, TRAIN_OUTPUTS):
         result = train(make_env_fn(ENV_ID, **kw), cfg, out)
         # train's record (parameters, its reward, initial, seed, episodes) with the steady figures
@@ -191,10 +193,10 @@ def train_one(out: Path, seed: int, episodes: int, kw: dict[str, Any], progress:
 def train_seed(job: tuple) -> dict:
     """`train_one` for one seed of `robofish train --seeds` in a worker (one torch thread:
     the workers share the CPUs)."""
-    out, seed, episodes, kw = job
+    out, seed, episodes, kw, hyperparameters = job
     import torch
     torch.set_num_threads(1)
-    return train_one(Path(out), seed, episodes, kw, progress=False)
+    return train_one(Path(out), seed, episodes, kw, progress=False, hyperparameters=hyperparameters)
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -218,7 +220,8 @@ def parse_seeds(text: str) -> list[int]:
 SEEDS_OUTPUTS = ("seeds.csv",)
 
 
-def train_seeds_command(args, seeds: list[int], episodes: int, executor) -> int:
+def train_seeds_command(args, seeds: list[int], episodes: int, executor,
+                        hyperparameters: dict[str, Any] | None = None) -> int:
     """`robofish train --seeds`: one training per seed into OUT/seed<S>/ on the execution
     layer, and OUT/seeds.csv (one row per seed: status, the steady figures of its optimum)."""
     import csv
@@ -227,7 +230,7 @@ def train_seeds_command(args, seeds: list[int], episodes: int, executor) -> int:
     from .execution import run_jobs
     out = Path(args.out)
     kw = env_kwargs(args)
-    jobs = [(str(out / f"seed{s}"), s, episodes, kw) for s in seeds]
+    jobs = [(str(out / f"seed{s}"), s, episodes, kw, hyperparameters) for s in seeds]
     rows: dict[int, dict] = {}
     interrupted = False
     with OutputFolder(out, SEEDS_OUTPUTS):
@@ -269,15 +272,22 @@ def train_seeds_command(args, seeds: list[int], episodes: int, executor) -> int:
 
 def train_command(args) -> int:
     out = Path(args.out)
-    episodes = DQNConfig_episodes() if args.episodes is None else args.episodes
+    hyperparameters = {}
+    if getattr(args, "hyperparameters", None) is not None:
+        from .tune_file import load_hyperparameters
+        hyperparameters = load_hyperparameters(args.hyperparameters)
+    episodes = hyperparameters.get("episodes", DQNConfig_episodes()) if args.episodes is None else args.episodes
     if episodes < 1:
         raise InputError(f"--episodes {episodes}: expected a whole number >= 1")
     if getattr(args, "seeds", None) is not None:
         from .execution import executor_for
         seeds = parse_seeds(args.seeds)
-        return train_seeds_command(args, seeds, episodes, executor_for(args.workers, args.ray))
+        return train_seeds_command(args, seeds, episodes, executor_for(args.workers, args.ray), hyperparameters)
     kw = env_kwargs(args)
-    best = train_one(out, args.seed, episodes, kw, progress=not args.quiet)
+    if hyperparameters:
+        print(f"hyperparameters from {args.hyperparameters}: " + ", ".join(f"{k} = {json.dumps(v)}"
+                                                                         for k, v in hyperparameters.items()))
+    best = train_one(out, args.seed, episodes, kw, progress=not args.quiet, hyperparameters=hyperparameters)
     print(f"best parameters: A = {format_deg(best['amplitudes_deg'])} deg, lags = {format_deg(best['phase_lags_deg'])} deg "
           f"(reward {best['search_reward']:.2f} while training); {best['total_steps']} steps in "
           f"{best['wall_time']:.1f} s")

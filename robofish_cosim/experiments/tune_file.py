@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..scenario.checks import Checker
+from ..scenario.checks import Checker, ScenarioError
 from ..scenario.loader import load_scenario, read_toml
 
 SAMPLERS = ("tpe", "random")
@@ -258,6 +258,39 @@ def check_value(ctx: Checker, key: str, name: str, v: Any) -> Any:
     if not isinstance(v, list) or not v:  # sizes
         ctx.fail(key, v, "a non-empty list of layer widths (whole numbers >= 1)")
     return [ctx.integer(f"{key}[{j}]", w, int(f.lo), int(f.hi)) for j, w in enumerate(v)]
+
+
+#: DQNConfig fields a config file may hold that are not hyperparameters (best_config.json
+#: keeps reset_options): `robofish train`'s own options decide them, the file's are ignored
+NOT_HYPERPARAMETERS = ("seed", "progress", "tensorboard", "reset_options")
+
+
+def load_hyperparameters(path: str | Path) -> dict[str, Any]:
+    """The DQNConfig fields of `robofish train --hyperparameters FILE`: `robofish tune`'s
+    best_config.json (its "config") or a JSON object of fields, each checked as a tune
+    file's [fixed] values are (TUNABLE); ScenarioError naming the file, key and value."""
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"{path}: no such hyperparameter file")
+    try:
+        doc = json.loads(path.read_bytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ScenarioError(f"{path}: not a JSON file ({e})") from None
+    ctx = Checker(str(path))
+    prefix = ""
+    if isinstance(doc, dict) and "config" in doc:  # a best_config.json
+        doc, prefix = doc["config"], "config."
+    if not isinstance(doc, dict):
+        ctx.fail(prefix.rstrip(".") or "(the file)", doc, "a JSON object of DQNConfig fields, or tune's "
+                                                          "best_config.json")
+    out: dict[str, Any] = {}
+    for name, v in doc.items():
+        if name in NOT_HYPERPARAMETERS:
+            continue
+        if name not in TUNABLE:
+            ctx.fail(prefix + name, v, f"a DQNConfig hyperparameter: one of {', '.join(TUNABLE)}")
+        out[name] = None if v is None and TUNABLE[name].kind == "float?" else check_value(ctx, prefix + name, name, v)
+    return out
 
 
 def finite(x: Any) -> bool:
