@@ -354,41 +354,62 @@ def swim_metrics_per_period(s: SwimInputs, length: int, frequency: float, mass: 
     if frequency > 0:  # as Window.of: n whole periods from t0; at most one, ending on the last sample
         period = 1.0 / frequency
         n = np.floor((tl - t0) / period + 1e-9)
+        t1 = np.where(n == 1, t0 + period, tl)
         # the period's end on the last sample to round-off (swim_metrics would interpolate elsewhere)
-        if np.any(n > 1) or np.any((n == 1) & (np.abs(t0 + period - tl) > 16 * np.spacing(np.maximum(1.0, tl)))):
+        if np.any(n > 1) or np.any(np.abs(t1 - tl) > 16 * np.spacing(np.maximum(1.0, tl))):
             return None
-        duration = np.where(n == 1, period, tl - t0)
     else:
-        duration = tl - t0
+        t1 = tl
+    duration = t1 - t0  # (each step as swim_metrics takes it, so that the two agree to round-off)
+    early = t1 < tl  # the period ends a hair before the last sample: swim_metrics interpolates there
+    weight = (t1 - t[i1 - 1]) / (t[i1] - t[i1 - 1])
+
+    def at_end(a) -> np.ndarray:  # values at t1, as np.interp (1-D) and _at (n x k) give them in the window
+        a = np.asarray(a, float)
+        if a.ndim == 1:
+            return np.where(early, np.interp(t1, t, a), a[i1])
+        w = weight[:, None]
+        return np.where(early[:, None], (1.0 - w) * a[i1 - 1] + w * a[i1], a[i1])
 
     def windows(a) -> np.ndarray:  # (K, length + 1) or (K, 4, length + 1): each window's samples
         return np.lib.stride_tricks.sliding_window_view(np.asarray(a, float), length + 1, axis=0)[::length][:k]
 
     def rate(cumulative) -> np.ndarray:  # mean_rate of a running integral in each window
         c = np.asarray(cumulative, float)
-        return (c[i1] - c[i0]) / (duration[:, None] if c.ndim > 1 else duration)
+        return (at_end(c) - c[i0]) / (duration[:, None] if c.ndim > 1 else duration)
 
     wt = windows(t)
-    chord = (wt - t0[:, None]) / duration[:, None]  # 0 at a window's start, 1 at its end
 
-    def detrended_range(w: np.ndarray) -> np.ndarray:  # ptp of `_detrended` in each window
-        return np.ptp(w - (w[:, :1] + (w[:, -1:] - w[:, :1]) * chord), axis=1)
+    def detrended_range(w: np.ndarray, end: np.ndarray) -> np.ndarray:  # ptp of `_detrended` in each window
+        va = w[:, :1]
+        return np.ptp(w - (va + (end[:, None] - va) * (wt - t0[:, None]) / duration[:, None]), axis=1)
 
     x, y = np.asarray(s.x, float), np.asarray(s.y, float)
-    dx, dy = x[i1] - x[i0], y[i1] - y[i0]
-    water = [np.trapezoid(windows(c), wt, axis=1) for c in (s.current_x, s.current_y)]
+    dx, dy = at_end(x) - x[i0], at_end(y) - y[i0]
+    water = []
+    for c in (s.current_x, s.current_y):  # water_displacement: the trapezoid rule from t0 to t1
+        c = np.asarray(c, float)
+        ts, cs = wt.copy(), windows(c).copy()
+        ts[:, -1], cs[:, -1] = np.where(early, t1, tl), at_end(c)
+        water.append(np.trapezoid(cs, ts, axis=1) + np.where(t1 > tl, (t1 - tl) * c[i1], 0.0))
     through = np.hypot(dx - water[0], dy - water[1]) / duration
     moved = np.hypot(dx, dy)
     psi = windows(s.psi)
     heading = np.mean(psi, axis=1)  # where the head did not move (tail_excursion)
     ex = np.where(moved > 1e-9, dx / np.where(moved > 1e-9, moved, 1.0), np.cos(heading))
     ey = np.where(moved > 1e-9, dy / np.where(moved > 1e-9, moved, 1.0), np.sin(heading))
-    excursion = detrended_range(-windows(s.tip_x) * ey[:, None] + windows(s.tip_y) * ex[:, None])
+    tip_x, tip_y = np.asarray(s.tip_x, float), np.asarray(s.tip_y, float)
+    lateral = -windows(tip_x) * ey[:, None] + windows(tip_y) * ex[:, None]  # across each window's path
+    lateral_end = lateral[:, -1].copy()
+    for j in np.flatnonzero(early):  # as np.interp has it between the last two samples
+        pair = -tip_x[i1[j] - 1:i1[j] + 1] * ey[j] + tip_y[i1[j] - 1:i1[j] + 1] * ex[j]
+        lateral_end[j] = np.interp(t1[j], t[i1[j] - 1:i1[j] + 1], pair)
+    excursion = detrended_range(lateral, lateral_end)
     moving = through > 1e-9
     per_speed = np.where(moving, 1.0 / np.where(moving, through, 1.0), np.nan)
     positive = np.sum(rate(s.positive_work), axis=1)
     m = {"net_speed": moved / duration, "speed_through_water": through,
-         "head_yaw_amplitude_deg": np.degrees(0.5 * detrended_range(psi)),
+         "head_yaw_amplitude_deg": np.degrees(0.5 * detrended_range(psi, at_end(s.psi))),
          "lateral_velocity_range_imu": np.ptp(windows(point_lateral_velocity(s.v, s.r, imu_distance)), axis=1),
          "tail_excursion": excursion, "tail_excursion_body_lengths": excursion / body_length,
          "strouhal_number": excursion * frequency * per_speed,
