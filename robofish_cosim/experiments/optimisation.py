@@ -279,14 +279,14 @@ def train_command(args) -> int:
     episodes = hyperparameters.get("episodes", DQNConfig_episodes()) if args.episodes is None else args.episodes
     if episodes < 1:
         raise InputError(f"--episodes {episodes}: expected a whole number >= 1")
+    if hyperparameters:
+        print(f"hyperparameters from {args.hyperparameters}: " + ", ".join(f"{k} = {json.dumps(v)}"
+                                                                         for k, v in hyperparameters.items()))
     if getattr(args, "seeds", None) is not None:
         from .execution import executor_for
         seeds = parse_seeds(args.seeds)
         return train_seeds_command(args, seeds, episodes, executor_for(args.workers, args.ray), hyperparameters)
     kw = env_kwargs(args)
-    if hyperparameters:
-        print(f"hyperparameters from {args.hyperparameters}: " + ", ".join(f"{k} = {json.dumps(v)}"
-                                                                         for k, v in hyperparameters.items()))
     best = train_one(out, args.seed, episodes, kw, progress=not args.quiet, hyperparameters=hyperparameters)
     print(f"best parameters: A = {format_deg(best['amplitudes_deg'])} deg, lags = {format_deg(best['phase_lags_deg'])} deg "
           f"(reward {best['search_reward']:.2f} while training); {best['total_steps']} steps in "
