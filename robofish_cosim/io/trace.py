@@ -445,14 +445,18 @@ class TraceWriter:
             return [a[keep] for a in arrays]
         return list(arrays)
 
-    def _log_signals(self, ch: _Signals, t: np.ndarray, ns: list[int], values: np.ndarray) -> None:
+    def _log_signals(self, ch: _Signals, t: np.ndarray, ns: list[int], values: np.ndarray,
+                     scales: np.ndarray | None = None) -> None:
+        """One CDR message per row: t and `values` (times `scales`), encoded in place."""
         n = len(t)
-        data = np.empty((n, ch.width), "<f8")
-        data[:, 0] = t
-        data[:, 1:] = values
         payload = np.empty((n, 4 + 8 * ch.width), np.uint8)
         payload[:, :4] = np.frombuffer(CDR_LE, np.uint8)
-        payload[:, 4:] = data.view(np.uint8)
+        numbers = payload[:, 4:].view("<f8")  # (unaligned: numpy writes it all the same, one copy fewer)
+        numbers[:, 0] = t
+        if scales is None:
+            numbers[:, 1:] = values
+        else:
+            np.multiply(values, scales, out=numbers[:, 1:])
         raw, size = payload.tobytes(), payload.shape[1]
         deque(map(ch.log, [raw[i:i + size] for i in range(0, len(raw), size)], ns), maxlen=0)
         self._pending += len(raw)
@@ -495,7 +499,7 @@ class TraceWriter:
                 ns = ns.tolist()
                 for ch in self._signals.values():
                     if ch.columns is not None:
-                        self._log_signals(ch, ts, ns, rs[:, ch.columns] * ch.scales)
+                        self._log_signals(ch, ts, ns, rs[:, ch.columns], ch.scales)
                 if self._values:
                     self._log_values(ts, rs)
             if self._scene is not None:
