@@ -2,7 +2,8 @@
 
     path = build_test_fmu(FLAGCHECK / "flagcheck.c", FLAGCHECK / "modelDescription.xml", tmp_path)
 
-compiles the C file against fmpy's FMI 2.0 headers (gcc -std=c99 -Wall -Wextra -Werror)
+compiles the C file against fmpy's FMI 2.0 headers and fmi2_common.h (gcc -std=c99 -Wall
+-Wextra -Werror)
 into a shared library named after the model description's modelIdentifier and zips it
 with the model description (and the source, under sources/) into
 `<out_dir>/<modelIdentifier>.fmu`.  Sources and model descriptions may also be given as
@@ -30,6 +31,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 FLAGCHECK = HERE / "flagcheck"
 TYPED = HERE / "typed"
+COMMON_HEADER = "fmi2_common.h"  # the FMI calls both test FMUs answer alike (#include'd by each)
 
 
 def fmpy_headers() -> Path:
@@ -59,7 +61,7 @@ def build_test_fmu(c_source: str | Path, model_description_xml: str | Path, out_
     src.write_text(c)
     lib = build / "binaries" / platform / f"{ident}.so"
     r = subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-shared", "-fPIC", *extra_cflags,
-                        f"-I{fmpy_headers()}", str(src), "-o", str(lib), "-lm"], capture_output=True, text=True)
+                        f"-I{fmpy_headers()}", f"-I{HERE}", str(src), "-o", str(lib), "-lm"], capture_output=True, text=True)
     if r.returncode:
         raise RuntimeError(f"gcc failed on {ident}:\n{r.stderr}")
     fmu = out / f"{ident}.fmu"
@@ -67,6 +69,7 @@ def build_test_fmu(c_source: str | Path, model_description_xml: str | Path, out_
         z.writestr("modelDescription.xml", xml)
         z.write(lib, f"binaries/{platform}/{ident}.so")
         z.write(src, f"sources/{ident}.c")
+        z.write(HERE / COMMON_HEADER, f"sources/{COMMON_HEADER}")
     return fmu
 
 

@@ -44,6 +44,8 @@ static fmi2Status error(Instance *m, const char *fmt, ...) {
     return fmi2Error;
 }
 
+#include "fmi2_common.h"  /* the calls both test FMUs answer alike */
+
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 
@@ -140,49 +142,6 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
     return fmi2OK;
 }
 
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
-    Instance *m = c;
-    if (state && *state) {
-        m->cb->freeMemory(*state);
-        *state = NULL;
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
-    (void)state; (void)size;
-    return error(c, "fmi2SerializedFMUstateSize: not supported");
-}
-
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte data[], size_t size) {
-    (void)state; (void)data; (void)size;
-    return error(c, "fmi2SerializeFMUstate: not supported");
-}
-
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[], size_t size, fmi2FMUstate *state) {
-    (void)data; (void)size; (void)state;
-    return error(c, "fmi2DeSerializeFMUstate: not supported");
-}
-
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference unknown[], size_t nu,
-                                        const fmi2ValueReference known[], size_t nk, const fmi2Real dv_known[],
-                                        fmi2Real dv_unknown[]) {
-    (void)unknown; (void)nu; (void)known; (void)nk; (void)dv_known; (void)dv_unknown;
-    return error(c, "fmi2GetDirectionalDerivative: not supported");
-}
-
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                                       const fmi2Integer order[], const fmi2Real value[]) {
-    (void)vr; (void)order; (void)value;
-    return n == 0 ? fmi2OK : error(c, "fmi2SetRealInputDerivatives: canInterpolateInputs is false");
-}
-
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                                        const fmi2Integer order[], fmi2Real value[]) {
-    (void)vr; (void)order; (void)value;
-    return n == 0 ? fmi2OK : error(c, "fmi2GetRealOutputDerivatives: not supported");
-}
-
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_set_fmu_state_prior) {
     Instance *m = c;
     if (m->initializing) return error(m, "fmi2DoStep: in initialization mode");
@@ -196,13 +155,6 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_se
     return fmi2OK;
 }
 
-fmi2Status fmi2CancelStep(fmi2Component c) { return error(c, "fmi2CancelStep: fmi2DoStep never returns fmi2Pending"); }
-
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
-    (void)s; (void)value;
-    return error(c, "fmi2GetStatus: not supported");
-}
-
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
     Instance *m = c;
     if (s != fmi2LastSuccessfulTime) return error(m, "fmi2GetRealStatus: only fmi2LastSuccessfulTime");
@@ -210,17 +162,8 @@ fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *
     return fmi2OK;
 }
 
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
-    (void)s; (void)value;
-    return error(c, "fmi2GetIntegerStatus: not supported");
-}
-
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
     (void)s; (void)value;
     return error(c, "fmi2GetBooleanStatus: not supported");
 }
 
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
-    (void)s; (void)value;
-    return error(c, "fmi2GetStringStatus: not supported");
-}
