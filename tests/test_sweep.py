@@ -4,22 +4,19 @@ from __future__ import annotations
 
 import csv
 import json
-import os
-import signal
-import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
 
+from cli_process import interrupt_when_recorded
 from robofish_cosim.cli import main as cli
 from robofish_cosim.cosim.fish import PikeSystem
 from robofish_cosim.experiments.execution import Executor
 from robofish_cosim.experiments.run import run_scenario
 from robofish_cosim.experiments.sweep import metric_unit, metric_values, run_sweep
 from robofish_cosim.experiments.sweep_file import load_sweep
-from robofish_cosim.paths import ROOT, SCENARIO_DIR
+from robofish_cosim.paths import SCENARIO_DIR
 from robofish_cosim.scenario import parse_scenario
 
 CALM = (SCENARIO_DIR / "calm.toml").as_posix()
@@ -306,20 +303,9 @@ def test_a_reused_system_runs_each_point_as_a_fresh_one(tmp_path):
 def test_ctrl_c_keeps_the_finished_points_and_a_rerun_resumes(tmp_path):
     p = write_sweep(tmp_path, '[set]\nduration = 10.0\n[[axis]]\nkey = "cpg.frequency"\nrange = [0.8, 1.2]\nsteps = 200\n')
     out = tmp_path / "out"
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "robofish_cosim.cli", "sweep", str(p), "--out", str(out),
-                             "--workers", "2", "--quiet", "--no-plots"], stdout=subprocess.PIPE, text=True, env=env)
-    try:
-        deadline = time.monotonic() + 120
-        while not (out / "points.jsonl").is_file() or (out / "points.jsonl").read_text().count("\n") < 2:
-            assert proc.poll() is None and time.monotonic() < deadline, "the sweep ended before it was interrupted"
-            time.sleep(0.05)
-        proc.send_signal(signal.SIGINT)
-        stdout, _ = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 130, stdout
+    returncode, stdout = interrupt_when_recorded(["sweep", str(p), "--out", str(out), "--workers", "2", "--quiet",
+                                                  "--no-plots"], out / "points.jsonl", 2, 120)
+    assert returncode == 130, stdout
     assert "interrupted" in stdout
     state = json.loads((out / "sweep.json").read_text())
     assert state["status"] == "interrupted" and state["failed"] == 0 and 0 < state["complete"] < 200

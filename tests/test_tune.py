@@ -7,15 +7,12 @@ from __future__ import annotations
 
 import csv
 import json
-import os
-import signal
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
+from cli_process import interrupt_when_recorded
 from robofish_cosim.cli import main as cli
 from robofish_cosim.experiments.execution import Executor
 from robofish_cosim.paths import ROOT
@@ -207,20 +204,9 @@ def test_a_failing_trial_is_recorded_and_the_search_goes_on(tmp_path, monkeypatc
 def test_ctrl_c_keeps_the_finished_trials_and_the_resumed_search_is_the_uninterrupted_one(tmp_path):
     p = tiny(tmp_path, trials=8)
     out = tmp_path / "out"
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "robofish_cosim.cli", "tune", str(p), "--out", str(out),
-                             "--workers", "2", "--quiet"], stdout=subprocess.PIPE, text=True, env=env)
-    try:
-        deadline = time.monotonic() + 180
-        while not (out / "trials.jsonl").is_file() or (out / "trials.jsonl").read_text().count("\n") < 1:
-            assert proc.poll() is None and time.monotonic() < deadline, "the search ended before it was interrupted"
-            time.sleep(0.05)
-        proc.send_signal(signal.SIGINT)
-        stdout, _ = proc.communicate(timeout=180)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 130, stdout
+    returncode, stdout = interrupt_when_recorded(["tune", str(p), "--out", str(out), "--workers", "2", "--quiet"],
+                                                  out / "trials.jsonl", 1, 180)
+    assert returncode == 130, stdout
     state = json.loads((out / "tune.json").read_text())
     assert state["status"] == "interrupted" and state["failed"] == 0 and 0 < state["complete"] < 8
     assert len(table(out)[1]) == state["complete"]
