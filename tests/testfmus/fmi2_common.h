@@ -1,8 +1,28 @@
-/* The FMI 2.0 calls that neither test FMU supports, or that both answer alike: included by
- * flagcheck.c and typed.c after their `Instance` type (with its `cb` callbacks) and their
- * `error(Instance *, const char *fmt, ...)`, which logs and returns fmi2Error. */
+/* What both test FMUs have alike: error reporting and the FMI 2.0 calls that neither
+ * supports, or that both answer the same way.  Included by flagcheck.c and typed.c after
+ * their `Instance` type (with its `cb` callbacks and its `name`) and <stdarg.h>, <stdio.h>. */
 #ifndef TESTFMU_FMI2_COMMON_H
 #define TESTFMU_FMI2_COMMON_H
+
+/* Log an error (printf-style) through the environment's logger; returns fmi2Error. */
+static fmi2Status error(Instance *m, const char *fmt, ...) {
+    char msg[256];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    if (m->cb && m->cb->logger) /* the formatted message holds no '%': it is its own format */
+        m->cb->logger(m->cb->componentEnvironment, m->name, fmi2Error, "logStatusError", msg);
+    return fmi2Error;
+}
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String categories[]) {
+    (void)c; (void)on; (void)n; (void)categories;
+    return fmi2OK;
+}
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
     Instance *m = c;

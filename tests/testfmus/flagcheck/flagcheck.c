@@ -32,27 +32,7 @@ typedef struct {
     int initializing;
 } Instance;
 
-/* Log an error (printf-style) through the environment's logger; returns fmi2Error. */
-static fmi2Status error(Instance *m, const char *fmt, ...) {
-    char msg[256];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(msg, sizeof msg, fmt, ap);
-    va_end(ap);
-    if (m->cb && m->cb->logger) /* the formatted message holds no '%': it is its own format */
-        m->cb->logger(m->cb->componentEnvironment, m->name, fmi2Error, "logStatusError", msg);
-    return fmi2Error;
-}
-
-#include "fmi2_common.h"  /* the calls both test FMUs answer alike */
-
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
-
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String categories[]) {
-    (void)c; (void)on; (void)n; (void)categories;
-    return fmi2OK;
-}
+#include "fmi2_common.h"  /* error(), and the calls both test FMUs answer alike */
 
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
                               const fmi2CallbackFunctions *cb, fmi2Boolean visible, fmi2Boolean logging) {

@@ -41,31 +41,13 @@ typedef struct {
     int initializing, initialized; /* in initialization mode; past it (fixed parameters are frozen) */
 } Instance;
 
-static fmi2Status error(Instance *m, const char *fmt, ...) {
-    char msg[256];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(msg, sizeof msg, fmt, ap);
-    va_end(ap);
-    if (m->cb && m->cb->logger) m->cb->logger(m->cb->componentEnvironment, m->name, fmi2Error, "logStatusError", msg);
-    return fmi2Error;
-}
-
-#include "fmi2_common.h"  /* the calls both test FMUs answer alike */
+#include "fmi2_common.h"  /* error(), and the calls both test FMUs answer alike */
 
 static void defaults(State *s) {
     memset(s, 0, sizeof *s);
     s->e_in = 1;
     s->discard_at = 1e300;
     snprintf(s->label, sizeof s->label, "typed");
-}
-
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
-
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String categories[]) {
-    (void)c; (void)on; (void)n; (void)categories;
-    return fmi2OK;
 }
 
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
