@@ -13,7 +13,7 @@ Reset-to-best
 =============
 In training the env resets every episode to the best parameters recorded so far (paper
 section 4).  A swimming fish has no episodes, so the controller
-(`robofish_cosim.experiments.controllers.AgentController`) does the same inside the swim: when the
+(`robofish_cosim.experiments.single_run.controllers.AgentController`) does the same inside the swim: when the
 reward just measured falls more than `margin` below the best reward on record, the next
 decision sends the CPG back to the recorded best parameters instead of applying the
 agent's action.  It is not an action of the agent and not exploration: the agent's

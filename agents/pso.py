@@ -153,7 +153,7 @@ def optimize(objective: Callable[[np.ndarray], float], budget: int, seed: int = 
         repair_method: "sort" or "project" (module doc).
         callback: called with each history record right after the objective call.
         evaluate_batch: params (k, 7) -> k rewards, for the particles of one iteration at
-            once (on workers: robofish_cosim.experiments.execution); the swarm's update is
+            once (on workers: robofish_cosim.experiments.batch.execution); the swarm's update is
             synchronous, so this gives the same history as calling ``objective`` one by one
             when the objective is deterministic (``objective`` is then not called).
     """

@@ -31,9 +31,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from robofish_cosim.experiments.execution import Executor, Workers, worker_identity  # noqa: E402
-from robofish_cosim.experiments.sweep import run_sweep  # noqa: E402
-from robofish_cosim.experiments.sweep_file import parse_sweep  # noqa: E402
+from robofish_cosim.experiments.batch.execution import Executor, Workers, worker_identity  # noqa: E402
+from robofish_cosim.experiments.batch.sweep import run_sweep  # noqa: E402
+from robofish_cosim.experiments.batch.sweep_file import parse_sweep  # noqa: E402
 from robofish_cosim.outputs import write_json  # noqa: E402
 from robofish_cosim.paths import SCENARIO_DIR  # noqa: E402
 

@@ -26,7 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from robofish_cosim.experiments.run import run_scenario  # noqa: E402
+from robofish_cosim.experiments.single_run.run import run_scenario  # noqa: E402
 
 
 def one(scenario: Path, duration: float, trace: bool) -> tuple[float, float, int, int]:

@@ -27,7 +27,7 @@ def _build(args) -> int:
 
 def _plot(args) -> int:
     if args.what == "cpg":
-        from .figures.cpg import write_cpg_figures
+        from .experiments.cpg_tools.paper_figures import write_cpg_figures
         for p in write_cpg_figures(Path(args.out)):
             print(f"wrote {p}")
         return 0
@@ -41,7 +41,7 @@ def _plot(args) -> int:
 
 def _cpg(args) -> int:
     if args.action == "fit-cf":
-        from .experiments.cf_fit import main as fit_main
+        from .experiments.cpg_tools.cf_fit import main as fit_main
         return fit_main(args)
     return 2
 
@@ -112,7 +112,7 @@ def _progress_bar(name: str, duration: float, quiet: bool):
 
 def _swim_verb(args, start):
     """`run` and `adapt`: a scenario swum with a progress bar; `start(on_period)` runs it."""
-    from .experiments.run import check_duration
+    from .experiments.single_run.run import check_duration
     from .scenario import load_scenario
     sc = load_scenario(args.scenario)
     duration = getattr(args, "duration", None)
@@ -151,7 +151,7 @@ def _swim_verb(args, start):
 
 
 def _run(args) -> int:
-    from .experiments.run import run_scenario
+    from .experiments.single_run.run import run_scenario
     _swim_verb(args, lambda sc, on_period: run_scenario(
         sc, args.out or f"out/{Path(args.scenario).stem}", args.duration, trace=not args.no_trace,
         on_period=on_period))
@@ -159,7 +159,7 @@ def _run(args) -> int:
 
 
 def _adapt(args) -> int:
-    from .experiments.adapt import adapt
+    from .experiments.adaptation.adapt import adapt
     res = _swim_verb(args, lambda sc, on_period: adapt(
         sc, args.agent, args.out or f"out/adapt_{Path(args.scenario).stem}", args.seed, args.every, args.start,
         on_period=on_period))
@@ -168,14 +168,14 @@ def _adapt(args) -> int:
     print(f"{len(ctl.decisions)} decisions, {ctl.agent.online_updates} online updates, "
           f"{sum(d['reverted'] for d in ctl.decisions)} reverts to best")
     if best:
-        from .experiments.optimisation import format_deg as deg
+        from .experiments.optimisation.optimisation import format_deg as deg
         print(f"best at the end: A = {deg(best['amplitudes_deg'])} deg, lags = {deg(best['phase_lags_deg'])} deg, "
               f"reward {best['reward']:.2f}")
     return 0
 
 
 def _export_firmware(args) -> int:
-    from .experiments.firmware import export_firmware
+    from .experiments.export.firmware import export_firmware
     for p in export_firmware(args.agent, args.out, online_learning=not args.frozen, seed=args.seed,
                              start=args.start, joint_speed_limit=args.joint_speed_limit):
         print(f"wrote {p}")
@@ -184,7 +184,7 @@ def _export_firmware(args) -> int:
 
 def executor_from(args):
     """--workers N / --ray [ADDRESS] as an execution.Executor (Ray checked to be installed)."""
-    from .experiments.execution import executor_for
+    from .experiments.batch.execution import executor_for
     return executor_for(args.workers, args.ray)
 
 
@@ -219,8 +219,8 @@ def _execution_arguments(p: argparse.ArgumentParser, default_workers: str = "the
 
 
 def _sweep(args) -> int:
-    from .experiments.sweep import run_sweep
-    from .experiments.sweep_file import load_sweep
+    from .experiments.batch.sweep import run_sweep
+    from .experiments.batch.sweep_file import load_sweep
     sw = load_sweep(args.sweep)  # every point checked before anything runs
     executor = executor_from(args)
     out = args.out or f"out/sweep_{Path(args.sweep).stem}"
@@ -235,8 +235,8 @@ def _sweep(args) -> int:
 
 def _tune(args) -> int:
     import json
-    from .experiments.tune import run_tune
-    from .experiments.tune_file import load_tune
+    from .experiments.batch.tune import run_tune
+    from .experiments.batch.tune_file import load_tune
     spec = load_tune(args.tune)  # the whole file checked before any trial runs
     executor = executor_from(args)
     out = args.out or f"out/tune_{Path(args.tune).stem}"
@@ -300,7 +300,7 @@ def _configuration_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .experiments.compare import DEFAULT_FINAL_PERIODS, DEFAULT_FRACTION
+    from .experiments.adaptation.compare import DEFAULT_FINAL_PERIODS, DEFAULT_FRACTION
     from .cosim.servo_system import PRESET_NAMES
     from .paths import FMU_DIR
     ap = _Parser(prog="robofish", description=__doc__)
@@ -328,7 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--configuration", default="paper", choices=["paper", "bounded"],
                    help="paper: kinematic joints, wide bounds (default); bounded: standard servo, unsteady fin, "
                         "literature bounds (cosim/configurations.py)")
-    p.set_defaults(func=_lazy("experiments.calibration", "main"))
+    p.set_defaults(func=_lazy("experiments.optimisation.calibration", "main"))
 
     p = sub.add_parser("train", help="optimise the N-CPG with DQN: agent.pt, best_params.json, training.csv, figures")
     p.add_argument("--episodes", type=int, default=None,
@@ -347,7 +347,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "fields (--episodes and --seed win over the file's)")
     _execution_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_lazy("experiments.optimisation", "train_command"))
+    p.set_defaults(func=_lazy("experiments.optimisation.optimisation", "train_command"))
 
     p = sub.add_parser("optimize", help="optimise the N-CPG with PSO, CMA-ES or TPE on the env's objective")
     p.add_argument("--method", default="pso", choices=["pso", "cmaes", "tpe"],
@@ -361,7 +361,7 @@ def build_parser() -> argparse.ArgumentParser:
     _configuration_arguments(p)
     _execution_arguments(p, default_workers="1: evaluate the swarm in this process")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_lazy("experiments.optimisation", "optimize_command"))
+    p.set_defaults(func=_lazy("experiments.optimisation.optimisation", "optimize_command"))
 
     p = sub.add_parser("run", help="co-simulate a scenario file: trace.mcap, summary.json, plots")
     p.add_argument("scenario", help="scenario file (TOML), e.g. scenarios/calm.toml")
@@ -389,7 +389,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--final-periods", type=int, default=DEFAULT_FINAL_PERIODS,
                    help="periods of the final row (default %(default)s)")
     p.add_argument("--out", default=None, help="folder for comparison.json / .png (default: out/compare_<scenario>)")
-    p.set_defaults(func=_lazy("experiments.compare", "main"))
+    p.set_defaults(func=_lazy("experiments.adaptation.compare", "main"))
 
     p = sub.add_parser("sweep", help="run every point of a sweep file (axes over scenario keys) on local workers "
                                      "or Ray: table.csv, plots; a rerun resumes")
@@ -426,7 +426,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--simulate: the simulated servo's thermal time constant (s; default the preset's), short "
                         "to keep the hot phase short")
     p.add_argument("--seed", type=int, default=0, help="--simulate: seeds the sensor noise")
-    p.set_defaults(func=_lazy("experiments.identify_servo", "main"))
+    p.set_defaults(func=_lazy("experiments.servo_identification.identify", "main"))
 
     p = sub.add_parser("trace", help="MCAP traces: info, csv (one topic), plot")
     p.add_argument("action", choices=["info", "csv", "plot"])
@@ -471,7 +471,7 @@ def _input_error(e: BaseException) -> str | None:
     """The one-line message for an exception that means bad input, a bad input file or an
     unusable output folder / disk; None for anything else (a bug: keep its traceback)."""
     import zipfile
-    from .experiments.controllers import ControllerUnavailable
+    from .experiments.single_run.controllers import ControllerUnavailable
     from .errors import InputError
     from .cosim.fmu import FMUError
     from .scenario import ScenarioError

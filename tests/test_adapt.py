@@ -10,7 +10,7 @@ import torch
 
 from agents.online import load_agent
 from robofish_cosim.cli import main as cli
-from robofish_cosim.experiments.compare import CONTROLLER_NAMES, recovery_time
+from robofish_cosim.experiments.adaptation.compare import CONTROLLER_NAMES, recovery_time
 from robofish_cosim.envs import PikeNCPGEnv
 from robofish_cosim.paths import SCENARIO_DIR
 from robofish_cosim.scenario import parse_scenario

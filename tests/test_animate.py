@@ -14,7 +14,7 @@ from robofish_cosim.paths import SCENARIO_DIR
 @pytest.fixture(scope="module")
 def trace(tmp_path_factory):
     """1 s of swimming into a head-on current of 0.1 m/s from the start."""
-    from robofish_cosim.experiments.run import run_scenario
+    from robofish_cosim.experiments.single_run.run import run_scenario
     out = tmp_path_factory.mktemp("run")
     sc = out / "current.toml"
     sc.write_text((SCENARIO_DIR / "head_on_current.toml").read_text().replace("start = 10.0", "start = 0.0"))

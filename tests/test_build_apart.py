@@ -22,7 +22,7 @@ from test_layering import imported_modules, module_name, project_modules
 ROOT = Path(__file__).resolve().parent.parent
 BUILD = ("fmu_build", "build_fmus")
 RUN = ("robofish_cosim",)
-BUILDS_ON_REQUEST = {"robofish_cosim.cli", "robofish_cosim.experiments.calibration"}
+BUILDS_ON_REQUEST = {"robofish_cosim.cli", "robofish_cosim.experiments.optimisation.calibration"}
 
 
 def _loaded_after(code: str) -> list[str]:

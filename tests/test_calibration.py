@@ -6,8 +6,8 @@ import shutil
 import numpy as np
 import pytest
 
-from robofish_cosim.experiments import calibration
-from robofish_cosim.experiments.calibration import TARGET_U, TARGET_V_RANGE, steady_swim
+from robofish_cosim.experiments.optimisation import calibration
+from robofish_cosim.experiments.optimisation.calibration import TARGET_U, TARGET_V_RANGE, steady_swim
 
 
 def test_paper_parameters_swim_at_the_paper_speed_and_head_swing():

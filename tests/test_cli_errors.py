@@ -15,7 +15,7 @@ import pytest
 
 from robofish_cosim.cli import main as cli
 from robofish_cosim.paths import ROOT, SCENARIO_DIR, fmu_path
-from robofish_cosim.experiments.run import run_scenario
+from robofish_cosim.experiments.single_run.run import run_scenario
 
 CALM = str(SCENARIO_DIR / "calm.toml")
 TRAINED = ROOT / "agents" / "trained" / "seed0"
@@ -230,7 +230,7 @@ def test_a_missing_trace_or_topic_is_one_line(tmp_path, capsys, earlier_run):
 
 
 def test_ctrl_c_while_a_verb_starts_is_one_line(monkeypatch, capsys):
-    from robofish_cosim.experiments import compare
+    from robofish_cosim.experiments.adaptation import compare
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt
@@ -244,7 +244,7 @@ def test_ctrl_c_while_a_verb_starts_is_one_line(monkeypatch, capsys):
 
 
 def test_a_bug_keeps_its_traceback(monkeypatch):
-    from robofish_cosim.experiments import run
+    from robofish_cosim.experiments.single_run import run
 
     def bug(*a, **k):
         raise ZeroDivisionError("a bug")
@@ -343,7 +343,7 @@ def test_export_firmware_refuses_a_negative_seed(tmp_path, capsys):
     assert "Traceback" not in out_text + err
     assert err == ("robofish export-firmware: argument --seed: '-1': expected a whole number in [0, 4294967295] "
                    "(`robofish export-firmware --help` lists the arguments)\n")
-    from robofish_cosim.experiments.firmware import export_firmware
+    from robofish_cosim.experiments.export.firmware import export_firmware
     from robofish_cosim.errors import InputError
     with pytest.raises(InputError, match=r"--seed -1: expected a whole number in \[0, 4294967295\]"):
         export_firmware(TRAINED / "agent.pt", out, seed=-1)

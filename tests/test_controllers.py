@@ -10,10 +10,10 @@ import torch
 
 from agents.dqn import load_agent
 from agents.online import BestRecord, OnlineConfig, RevertSettings
-from robofish_cosim.experiments.controllers import AgentController, make_controller
+from robofish_cosim.experiments.single_run.controllers import AgentController, make_controller
 from robofish_cosim.envs import apply_action, feasible
 from robofish_cosim.paths import SCENARIO_DIR
-from robofish_cosim.experiments.run import run_scenario
+from robofish_cosim.experiments.single_run.run import run_scenario
 from robofish_cosim.scenario import (ONLINE_KEYS, REVERT_KEYS, ScenarioError, load_scenario, parse_controller,
                                      parse_scenario)
 from robofish_cosim.io.trace import read_trace

@@ -20,7 +20,7 @@ REF_DT = 2.5e-4   # the reference changes by 1e-7 (relative) from 1e-4 to 5e-4
 
 
 def _study():
-    spec = importlib.util.spec_from_file_location("docs_servo_study", ROOT / "docs" / "servo_study.py")
+    spec = importlib.util.spec_from_file_location("docs_servo_study", ROOT / "studies" / "servo_coupling.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod

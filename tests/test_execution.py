@@ -1,4 +1,4 @@
-"""The execution layer (experiments/execution.py) and what runs on it besides sweeps: PSO's
+"""The execution layer (experiments/batch/execution.py) and what runs on it besides sweeps: PSO's
 swarm evaluated as batches, `robofish train --seeds`."""
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import pytest
 
 from agents.pso import optimize
 from robofish_cosim.cli import main as cli
-from robofish_cosim.experiments.execution import Executor, Workers, map_jobs, run_jobs, worker_identity
-from robofish_cosim.experiments.optimisation import parse_seeds, pso_evaluation
+from robofish_cosim.experiments.batch.execution import Executor, Workers, map_jobs, run_jobs, worker_identity
+from robofish_cosim.experiments.optimisation.optimisation import parse_seeds, pso_evaluation
 from robofish_cosim.errors import InputError
 
 
@@ -53,7 +53,7 @@ def test_a_worker_keeps_its_env_across_batches():
 
 def test_pso_on_workers_gives_the_serial_history():
     from robofish_cosim.envs import PikeNCPGEnv
-    from robofish_cosim.experiments.optimisation import pso_objective
+    from robofish_cosim.experiments.optimisation.optimisation import pso_objective
     env = PikeNCPGEnv()
     try:
         serial = optimize(pso_objective(env), budget=13, seed=5, n_particles=4)

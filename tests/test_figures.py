@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from robofish_cosim.cli import main
-from robofish_cosim.figures.cpg import fig4
+from robofish_cosim.experiments.cpg_tools.paper_figures import fig4
 
 
 def test_plot_cpg_writes_three_figures(tmp_path):

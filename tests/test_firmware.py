@@ -18,7 +18,7 @@ from fmpy.fmi2 import FMU2Slave
 
 from firmware_lib import (SCHEDULE, Decision, Firmware, agent_define, build_host_library, farray, random_schedule,
                           random_transitions, servo_limited)
-from robofish_cosim.experiments.firmware import FIRMWARE_OUTPUTS, export_firmware
+from robofish_cosim.experiments.export.firmware import FIRMWARE_OUTPUTS, export_firmware
 from robofish_cosim.paths import SCENARIO_DIR
 from robofish_cosim.task.objective import OBS_HIGH, OBS_LOW
 
@@ -404,8 +404,8 @@ def test_closed_loop_decisions_match_robofish_adapt(host_lib, tmp_path):
     """The C controller on the co-simulated pike (actuator fault at 20 s) decides what
     `robofish adapt` with the same agent and seed decides, decision for decision: the same
     greedy actions and reverts, the same parameters, rewards and Q values to float32."""
-    from robofish_cosim.experiments.adapt import adapt
-    from robofish_cosim.experiments.run import run_scenario
+    from robofish_cosim.experiments.adaptation.adapt import adapt
+    from robofish_cosim.experiments.single_run.run import run_scenario
     from robofish_cosim.scenario import load_scenario
     sc_file = short_fault_scenario(tmp_path)
     py = adapt(sc_file, AGENT, tmp_path / "adapt", seed=0).controller.decisions

@@ -15,7 +15,7 @@ import pytest
 
 from firmware_lib import (ARM_CC, CORTEX_M, agent_define, arm_run, build_arm_image, build_arm_library, deepest_chain,
                           random_transitions, qemu_command, servo_limited, stack_frames, vectors_header)
-from robofish_cosim.experiments.firmware import export_firmware
+from robofish_cosim.experiments.export.firmware import export_firmware
 from robofish_cosim.task.objective import OBS_HIGH, OBS_LOW
 from test_firmware import AGENT, NcpgFmu, run_schedule
 

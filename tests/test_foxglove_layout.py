@@ -1,4 +1,4 @@
-"""docs/foxglove_layout.json: what docs/foxglove_layout.py writes, and every topic, field and
+"""docs/foxglove_layout.json: what studies/foxglove_layout.py writes, and every topic, field and
 frame it shows is in the trace of a run."""
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ DOCS = ROOT / "docs"
 
 
 def _generator():
-    spec = importlib.util.spec_from_file_location("foxglove_layout", DOCS / "foxglove_layout.py")
+    spec = importlib.util.spec_from_file_location("foxglove_layout", ROOT / "studies" / "foxglove_layout.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
@@ -22,7 +22,7 @@ def _generator():
 
 @pytest.fixture(scope="module")
 def trace(tmp_path_factory):
-    from robofish_cosim.experiments.run import run_scenario
+    from robofish_cosim.experiments.single_run.run import run_scenario
     out = tmp_path_factory.mktemp("run")
     run_scenario(SCENARIO_DIR / "head_on_current.toml", out, duration=0.5, plots=False)
     return read_trace(out / "trace.mcap")

@@ -15,8 +15,8 @@ import pytest
 
 from robofish_cosim.cli import main as cli
 from robofish_cosim.cosim.servo_system import SERVO_PRESETS
-from robofish_cosim.experiments.identify_servo import Bench, bench_text, read_log, simulate_loop, thermal_load_of
-from robofish_cosim.experiments.servo_bench import (BenchRig, SensorNoise, bench_protocol, simulate_bench,
+from robofish_cosim.experiments.servo_identification.identify import Bench, bench_text, read_log, simulate_loop, thermal_load_of
+from robofish_cosim.experiments.servo_identification.bench import (BenchRig, SensorNoise, bench_protocol, simulate_bench,
                                                     write_log)
 from robofish_cosim.paths import ROOT
 
@@ -120,7 +120,7 @@ def test_parameters_come_back_within_the_tolerances(identified):
 
 
 def test_the_servo_table_runs_in_a_scenario(identified, tmp_path):
-    from robofish_cosim.experiments.run import run_scenario
+    from robofish_cosim.experiments.single_run.run import run_scenario
     from robofish_cosim.scenario import load_scenario
     out, report = identified
     table = (out / "servo_table.toml").read_text()

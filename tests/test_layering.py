@@ -34,7 +34,7 @@ ALLOWED: dict[str, set[str]] = {
     "envs": {"task", "cosim", "scenario"} | LEAVES,
     "agents": {"task"} | LEAVES,
     "experiments": BELOW_TOP | {"figures"},
-    "figures": BELOW_TOP | {"experiments"},
+    "figures": BELOW_TOP,
     **{leaf: LEAVES for leaf in LEAVES},
     "root": {"envs"},
     "cli": BELOW_TOP | {"experiments", "figures"},
@@ -111,16 +111,16 @@ def test_every_module_keeps_to_its_layer():
 def test_the_scan_sees_every_module_and_function_level_imports():
     names = {module_name(p) for p in project_modules()}
     for m in ("robofish_cosim.cosim.fish", "robofish_cosim.task.objective", "robofish_cosim.scenario.loader",
-              "robofish_cosim.io.trace", "robofish_cosim.experiments.run", "robofish_cosim.figures.cpg",
+              "robofish_cosim.io.trace", "robofish_cosim.experiments.single_run.run", "robofish_cosim.experiments.cpg_tools.paper_figures",
               "robofish_cosim.envs.pike_ncpg", "agents.dqn"):
         assert m in names
     # a made-up cosim module with a function-level relative import of an experiment and an
     # absolute import of cli: both reported, with their lines
     fake = ROOT / PACKAGE / "cosim" / "fake.py"
-    src = "import numpy\nfrom ..task import paper\n\ndef f():\n    from ..experiments import run\n" \
+    src = "import numpy\nfrom ..task import paper\n\ndef f():\n    from ..experiments.single_run import run\n" \
           "    import robofish_cosim.cli\n    from .. import paths\n"
     assert violations_in(fake, src) == [
-        f"{PACKAGE}/cosim/fake.py:5: cosim imports robofish_cosim.experiments.run (experiments)",
+        f"{PACKAGE}/cosim/fake.py:5: cosim imports robofish_cosim.experiments.single_run.run (experiments)",
         f"{PACKAGE}/cosim/fake.py:6: cosim imports robofish_cosim.cli (cli)"]
     # task may import nothing of the package but itself
     assert violations_in(ROOT / PACKAGE / "task" / "fake.py", "from ..cosim import fish\nfrom . import paper\n") == [

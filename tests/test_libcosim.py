@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robofish_cosim.experiments.cpg_alone import run_ncpg
+from robofish_cosim.experiments.cpg_tools.cpg_alone import run_ncpg
 from robofish_cosim.task.command import cpg_inputs
 from robofish_cosim.task.paper import PAPER_FREQUENCY_HZ
 

@@ -9,7 +9,7 @@ import pytest
 
 from robofish_cosim.cosim.fmu import FMU
 from robofish_cosim.cosim.master import Master, MasterError
-from robofish_cosim.experiments.run import run_scenario
+from robofish_cosim.experiments.single_run.run import run_scenario
 from robofish_cosim.scenario import parse_scenario
 from testfmus import typed_fmu
 
@@ -84,7 +84,7 @@ def test_a_duration_that_is_not_whole_steps_is_refused_with_the_nearest_valid_on
     at 1.01 s; it is refused, in a scenario file and with --duration alike, saying which
     durations are valid.  Within 1e-9 of a step a duration is whole (1.0 / 0.01 is not 100)."""
     from robofish_cosim.errors import InputError
-    from robofish_cosim.experiments.run import check_duration
+    from robofish_cosim.experiments.single_run.run import check_duration
     from robofish_cosim.scenario.checks import ScenarioError
     with pytest.raises(ScenarioError, match=rf"duration = {duration}: expected a whole number of communication "
                                             rf"steps of 0.01 s .*: {nearest}$"):

@@ -79,7 +79,7 @@ def test_windows_longer_than_their_period_are_left_to_swim_metrics():
 
 
 def test_trace_metrics_are_those_of_each_period_across_flushes_and_frequency_changes(tmp_path):
-    """The master's loop of experiments/run.py over 1 Hz, 0.7 Hz (143 steps: no whole
+    """The master's loop of experiments/single_run/run.py over 1 Hz, 0.7 Hz (143 steps: no whole
     number) and 1.25 Hz periods in a cross current, the trace flushing a chunk every few
     periods and in mid-period: every /metrics/period row is `swim_metrics` of its period's
     rows, every /metrics/point the tail tip and the IMU's lateral velocity of its step."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robofish_cosim.experiments.run import run_scenario
+from robofish_cosim.experiments.single_run.run import run_scenario
 from robofish_cosim.scenario import ScenarioError
 from robofish_cosim.scenario.loader import parse_scenario
 

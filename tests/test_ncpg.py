@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from robofish_cosim.cosim.fmu import FMU, FMUError
-from robofish_cosim.experiments.cpg_alone import OUTPUTS, run_ncpg, steady_frequency, steady_lags_deg
+from robofish_cosim.experiments.cpg_tools.cpg_alone import OUTPUTS, run_ncpg, steady_frequency, steady_lags_deg
 from robofish_cosim.task.command import cpg_inputs
 from robofish_cosim.task.paper import PAPER_AMPLITUDES_DEG, PAPER_FREQUENCY_HZ, PAPER_PHASE_LAGS_DEG
 
@@ -215,7 +215,7 @@ def test_cf_fit_reproduces_the_default_coefficients(ncpg_fmu):
     """`robofish cpg fit-cf` gives the FMU's default CF slope (doc.md: c2 = 1.33, c0 = 0,
     with c0 floored at 2 in the defaults), and the steady changes sit inside the bound."""
     from fmpy import read_model_description
-    from robofish_cosim.experiments.cf_fit import fit
+    from robofish_cosim.experiments.cpg_tools.cf_fit import fit
     c0, c2, omegas, accs = fit()
     start = {v.name: float(v.start) for v in read_model_description(str(ncpg_fmu)).modelVariables if v.name.startswith("cf_")}
     assert c2 == pytest.approx(start["cf_c2"], rel=0.01)

@@ -13,7 +13,7 @@ import pytest
 
 from agents import cmaes, pso, tpe
 from robofish_cosim.cli import main
-from robofish_cosim.experiments.optima import active_constraints, bound_reasons
+from robofish_cosim.experiments.optimisation.optima import active_constraints, bound_reasons
 
 METHODS = {"pso": pso.optimize, "cmaes": cmaes.optimize, "tpe": tpe.optimize}
 #: An interior optimum of the feasible set, and one outside it: the tail beyond 60 deg and the
@@ -140,7 +140,7 @@ def test_dqn_scales_a_thermal_observation():
 
 
 def test_sustained_verdict_is_issue_21s_bar():
-    from robofish_cosim.experiments.optima import sustained_verdict
+    from robofish_cosim.experiments.optimisation.optima import sustained_verdict
     paper = {"long": {"net_speed": 0.30, "saturation_fraction": [0.9, 0.9, 0.9, 0.9]}}
     fast = {"long": {"net_speed": 0.36, "saturation_fraction": [0.0, 0.1, 0.2, 0.05]}}
     v = sustained_verdict(fast, paper)
@@ -151,7 +151,7 @@ def test_sustained_verdict_is_issue_21s_bar():
 
 
 def test_the_long_table_and_csv_carry_the_verdict_and_the_bounds(tmp_path):
-    from robofish_cosim.experiments import optima
+    from robofish_cosim.experiments.optimisation import optima
     long = {k: None for k in optima.LONG_KEYS}
     base = {"configuration": "bounded", "seed": 0, "evaluations": 3, "search_reward": 1.0, "wall_time": 1.0,
             "curve": [1.0], "gain_last_third": 0.0, "phase_lags_deg": [30.0, 15.0, 15.0],

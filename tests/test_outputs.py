@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from robofish_cosim.experiments import controllers
+from robofish_cosim.experiments.single_run import controllers
 from robofish_cosim.cli import main as cli
 from robofish_cosim.paths import ROOT, SCENARIO_DIR
-from robofish_cosim.experiments.run import run_scenario
+from robofish_cosim.experiments.single_run.run import run_scenario
 from robofish_cosim.io.trace import read_trace
 from robofish_cosim.scenario import load_scenario
 
@@ -171,7 +171,7 @@ def test_ctrl_c_twice(tmp_path, monkeypatch):
 
 
 def test_ctrl_c_while_the_fmus_load(tmp_path, capsys, monkeypatch):
-    from robofish_cosim.experiments import run
+    from robofish_cosim.experiments.single_run import run
     real = run.PikeSystem
 
     def slow_start(*a, **k):

@@ -15,7 +15,7 @@ from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoders
 from mcap_ros2.decoder import DecoderFactory as Ros2Decoders
 
 from robofish_cosim.cosim.fish import PikeSystem
-from robofish_cosim.experiments.run import run_scenario
+from robofish_cosim.experiments.single_run.run import run_scenario
 from robofish_cosim.figures import run_plots
 from robofish_cosim.figures.animate import COMMAND_FALLBACK as ANIMATE_FALLBACK, Motion, drawn_joint_angles
 from robofish_cosim.io.scene import COMMAND_FALLBACK, SceneSpec

@@ -23,9 +23,9 @@ from pathlib import Path
 import pytest
 
 from robofish_cosim.cli import main as cli
-from robofish_cosim.experiments import execution
-from robofish_cosim.experiments.execution import Executor, map_jobs, worker_identity
-from robofish_cosim.experiments.sweep import run_sweep
+from robofish_cosim.experiments.batch import execution
+from robofish_cosim.experiments.batch.execution import Executor, map_jobs, worker_identity
+from robofish_cosim.experiments.batch.sweep import run_sweep
 
 from test_sweep import seeded_sweep, table, without_wall_time
 

@@ -1,6 +1,6 @@
 """Stored results come from today's code: docs/results.md's sections and the shipped agent
-record the source fingerprint of the code that trained them (experiments/provenance.py),
-and it must be the tree's.  When this fails, retrain: docs/results.py (README, "Results")."""
+record the source fingerprint of the code that trained them (experiments/optimisation/provenance.py),
+and it must be the tree's.  When this fails, retrain: studies/results.py (README, "Results")."""
 from __future__ import annotations
 
 import json
@@ -10,12 +10,12 @@ import shutil
 
 import pytest
 
-from robofish_cosim.experiments.provenance import FINGERPRINT_SOURCES, source_fingerprint
+from robofish_cosim.experiments.optimisation.provenance import FINGERPRINT_SOURCES, source_fingerprint
 from robofish_cosim.paths import ROOT
 
 RESULTS = ROOT / "docs" / "results.md"
 SHIPPED = ROOT / "agents" / "trained" / "seed0"
-RETRAIN = ("retrain: PYTHONPATH=. .venv/bin/python docs/results.py --workers 2 (docs/results.md says how long it "
+RETRAIN = ("retrain: .venv/bin/python -m studies.results --workers 2 (docs/results.md says how long it "
            "takes); re-measuring old optima does not make them today's")
 
 
@@ -73,7 +73,7 @@ def test_a_run_written_elsewhere_never_replaces_the_shipped_agent(tmp_path):
     """Only a run that writes docs/results.md ships its agent by default; --agent-out ships
     it where asked, with its provenance."""
     import importlib.util
-    spec = importlib.util.spec_from_file_location("docs_results", ROOT / "docs" / "results.py")
+    spec = importlib.util.spec_from_file_location("docs_results", ROOT / "studies" / "results.py")
     results = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(results)
     shipped = (SHIPPED / "agent.pt").read_bytes()

@@ -19,7 +19,7 @@ LONG_NUMBER = re.compile(r"\d\.\d{5,}")  # a full-precision float on the console
 
 def steady(amps, lags):
     """The optimum's swim measured apart from the code under test: from rest, 20 periods
-    settled, one measured (docs/results.py); powers from the pike's work integrals over
+    settled, one measured (studies/results.py); powers from the pike's work integrals over
     the period, the cost of transport over the head's displacement in it (still water)."""
     with PikeSystem(cpg=CPGCommand(tuple(amps), tuple(lags), 1.0)) as fish:
         fish.run_periods(20, record=False)
@@ -96,7 +96,7 @@ def test_env_renders_rgb_array_frames_of_the_moving_body():
 def test_compare_progress_csv_power_capped_final_row_and_reasons(tmp_path, capsys):
     import csv
 
-    from robofish_cosim.experiments.compare import CONTROLLER_NAMES
+    from robofish_cosim.experiments.adaptation.compare import CONTROLLER_NAMES
     from robofish_cosim.paths import SCENARIO_DIR
     agent = SCENARIO_DIR.parent / "agents" / "trained" / "seed0" / "agent.pt"
     sc = tmp_path / "short.toml"

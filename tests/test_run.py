@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from robofish_cosim.experiments import controllers
+from robofish_cosim.experiments.single_run import controllers
 from robofish_cosim.cli import main as cli
 from robofish_cosim.paths import SCENARIO_DIR
-from robofish_cosim.experiments.run import run_scenario
+from robofish_cosim.experiments.single_run.run import run_scenario
 from robofish_cosim.io.trace import read_trace
 
 
@@ -102,7 +102,7 @@ class _StartFails(controllers.FixedController):
 def test_a_failing_run_removes_the_extracted_fmus(tmp_path, monkeypatch, where):
     """fmpy extracts each FMU into a tmp* folder of the temp dir; a run closes its FMUs (and
     so removes those folders) on every path, also when it fails while starting up."""
-    from robofish_cosim.experiments import run
+    from robofish_cosim.experiments.single_run import run
     from robofish_cosim.figures import run_plots
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "temp"))  # a temp dir of our own: nobody else's files
     (tmp_path / "temp").mkdir()

@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from robofish_cosim.experiments.run import run_scenario
+from robofish_cosim.experiments.single_run.run import run_scenario
 from robofish_cosim.io.trace import VALUES_TOPIC, read_trace, to_csv
 from robofish_cosim.scenario import parse_scenario
 from testfmus import typed_fmu

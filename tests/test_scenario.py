@@ -31,7 +31,7 @@ def test_the_required_scenarios_ship():
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
 def test_shipped_scenario_loads_and_runs(path, tmp_path):
-    from robofish_cosim.experiments.run import run_scenario
+    from robofish_cosim.experiments.single_run.run import run_scenario
     sc = load_scenario(path)
     assert sc.name == path.stem
     # run the interesting part: a few seconds around the first disturbance or change

@@ -67,13 +67,13 @@ def test_presets_are_physical_servo_classes(preset):
 
 
 def _docs_long_swim():
-    spec = importlib.util.spec_from_file_location("docs_servo_long_swim", ROOT / "docs" / "servo_long_swim.py")
+    spec = importlib.util.spec_from_file_location("docs_servo_long_swim", ROOT / "studies" / "servo_long_swim.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
 
 
-#: The 20-minute swim of docs/servo_long_swim.py: (periods 5-25, the last 60 of 1200).
+#: The 20-minute swim of studies/servo_long_swim.py: (periods 5-25, the last 60 of 1200).
 _long_swim = _docs_long_swim().long_swim
 
 
@@ -113,7 +113,7 @@ def test_a_joint_settles_at_rest_at_its_presets_rk4_step(preset):
     from dataclasses import replace
     from robofish_cosim.cosim.servo_system import pike_torque_driven, servo_parameters
     from robofish_cosim.cosim.system import JOINT_SIGNALS
-    spec = importlib.util.spec_from_file_location("docs_servo_loop_study", ROOT / "docs" / "servo_loop_study.py")
+    spec = importlib.util.spec_from_file_location("docs_servo_loop_study", ROOT / "studies" / "servo_loop.py")
     study = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(study)
     desc = replace(study.LOOP, record={"pike": tuple(f"joint_{q}[{i}]" for q in ("angle", "speed")

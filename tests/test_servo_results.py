@@ -1,5 +1,5 @@
 """Results with the servo in the loop (issue 11 point 6): the steady re-measurement of an
-optimum per model configuration (robofish_cosim/experiments/optima.py), docs/results.py
+optimum per model configuration (robofish_cosim/experiments/optimisation/optima.py), studies/results.py
 end to end at a tiny budget, and `robofish compare` on the servo-fault scenario."""
 from __future__ import annotations
 
@@ -17,8 +17,8 @@ from robofish_cosim.cosim.configurations import BOUNDED_COEFFICIENTS, PAPER as P
 from robofish_cosim.cosim.configurations import configuration as model_configuration
 from robofish_cosim.envs import ENV_ID_BOUNDED, ENV_ID_DEFAULT
 from robofish_cosim.errors import InputError
-from robofish_cosim.experiments import optima
-from robofish_cosim.experiments.compare import CONTROLLER_NAMES
+from robofish_cosim.experiments.optimisation import optima
+from robofish_cosim.experiments.adaptation.compare import CONTROLLER_NAMES
 from robofish_cosim.paths import SCENARIO_DIR
 from robofish_cosim.scenario import ScenarioError
 
@@ -29,7 +29,7 @@ KINEMATIC_PSO_OPTIMUM = ((56.4, 60, 60, 60), (60, 39.2, 60))  # docs/results.md,
 
 
 def docs_results():
-    spec = importlib.util.spec_from_file_location("docs_results", ROOT / "docs" / "results.py")
+    spec = importlib.util.spec_from_file_location("docs_results", ROOT / "studies" / "results.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
@@ -125,7 +125,7 @@ def test_steady_figures_are_the_summaries_metrics():
     """One definition each: the figures of a row are the env's steady-swim metrics
     (optimisation.steady_swim, PikeSystem.window_metrics) of the same window, and the
     cost of transport is task/metrics' E / (m g d)."""
-    from robofish_cosim.experiments.optimisation import steady_swim
+    from robofish_cosim.experiments.optimisation.optimisation import steady_swim
     from robofish_cosim.task.metrics import cost_of_transport
     from robofish_cosim.task.paper import G
     for name in ("paper", "standard"):
@@ -157,7 +157,7 @@ def test_bound_count_and_last_third_gain():
     assert math.isnan(optima.last_third_gain([1.0]))
 
 
-# ---------------------------------------------------------------------- docs/results.py
+# ---------------------------------------------------------------------- studies/results.py
 
 def _table_blocks(text: str) -> list[list[str]]:
     blocks, cur = [], []
@@ -217,7 +217,7 @@ def test_results_script_runs_end_to_end_for_one_servo_preset(tmp_path):
     assert pso["head yaw (deg)"] == f"{float(rows[2]['head_yaw_amplitude_deg']):.1f}"
     assert pso["Strouhal number"] == f"{float(rows[2]['strouhal_number']):.2f}"
     assert png.stat().st_size > 1000
-    assert "Run: `PYTHONPATH=. nice -n 10 .venv/bin/python docs/results.py --config standard --seeds 1" in text
+    assert "Run: `nice -n 10 .venv/bin/python -m studies.results --config standard --seeds 1" in text
 
     # a second run of another configuration keeps the standard rows and section as they were
     before = {tuple(r.values()) for r in rows}
@@ -335,9 +335,9 @@ def test_compare_on_the_servo_fault_shows_the_weak_tail_servo(tmp_path, capsys):
 
 
 def test_results_jobs_on_two_workers_equal_the_serial_run():
-    """docs/results.py's optimisations on the execution layer (issue 15): two local worker
+    """studies/results.py's optimisations on the execution layer (issue 15): two local worker
     processes give the rows of the serial run, in the same order (seeded; wall time aside)."""
-    from robofish_cosim.experiments.execution import Executor
+    from robofish_cosim.experiments.batch.execution import Executor
     run = docs_results().run
     args = ([optima.configuration("paper")], 1, optima.Budget(2, 3))
     quiet = lambda line: None  # noqa: E731

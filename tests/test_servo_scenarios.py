@@ -9,7 +9,7 @@ import pytest
 
 from robofish_cosim.cosim.fish import PikeSystem
 from robofish_cosim.cosim.servo_system import SERVO_PRESETS
-from robofish_cosim.experiments.run import run_scenario
+from robofish_cosim.experiments.single_run.run import run_scenario
 from robofish_cosim.scenario import ScenarioError
 from robofish_cosim.scenario.loader import parse_scenario
 

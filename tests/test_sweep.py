@@ -16,10 +16,10 @@ import pytest
 from cli_process import alive, children, interrupt_when_recorded, reaches_eof, start_verb, wait_recorded
 from robofish_cosim.cli import main as cli
 from robofish_cosim.cosim.fish import PikeSystem
-from robofish_cosim.experiments.execution import Executor
-from robofish_cosim.experiments.run import run_scenario
-from robofish_cosim.experiments.sweep import metric_unit, metric_values, run_sweep
-from robofish_cosim.experiments.sweep_file import load_sweep
+from robofish_cosim.experiments.batch.execution import Executor
+from robofish_cosim.experiments.single_run.run import run_scenario
+from robofish_cosim.experiments.batch.sweep import metric_unit, metric_values, run_sweep
+from robofish_cosim.experiments.batch.sweep_file import load_sweep
 from robofish_cosim.paths import SCENARIO_DIR
 from robofish_cosim.scenario import parse_scenario
 

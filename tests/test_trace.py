@@ -282,7 +282,7 @@ def test_disturbances_and_events_have_channels_of_their_own(tmp_path):
     """An actuator fault: /disturbance says how strong it is and what each joint reaches,
     in step with /cpg/command (amplitude = commanded x efficiency at every message), and
     /log says when it starts and is at full strength; the schedule and the run's end too."""
-    from robofish_cosim.experiments.run import run_scenario
+    from robofish_cosim.experiments.single_run.run import run_scenario
     sc = tmp_path / "fault.toml"
     sc.write_text((SCENARIO_DIR / "actuator_fault.toml").read_text().replace("start = 10.0", "start = 0.5")
                   .replace("ramp = 1.0", "ramp = 0.4") + '\n[[cpg.schedule]]\ntime = 1.0\nfrequency = 1.25\n')
@@ -354,7 +354,7 @@ def test_sigint_leaves_a_finished_indexed_trace(tmp_path):
 def test_sigkill_in_a_reused_folder_leaves_no_stale_complete_summary(tmp_path):
     """A run killed in a folder that holds an earlier, complete run: the earlier run's
     outputs are in previous/, summary.json says "running", the trace is the .part file."""
-    from robofish_cosim.experiments.run import run_scenario
+    from robofish_cosim.experiments.single_run.run import run_scenario
     out = tmp_path / "run"
     run_scenario(ROOT / "scenarios" / "calm.toml", out, duration=1.0)
     earlier = {f: (out / f).read_bytes() for f in ("summary.json", "trace.mcap", "trajectory.png", "signals.png")}
@@ -416,7 +416,7 @@ def test_sigterm_stops_a_run_cleanly_and_removes_its_fmu_folders(tmp_path):
 def test_two_identical_runs_compare_identical(tmp_path):
     """tools/compare_runs.py reads the payload bytes with mcap's reader alone: the new
     encodings (CDR, protobuf) are deterministic."""
-    from robofish_cosim.experiments.run import run_scenario
+    from robofish_cosim.experiments.single_run.run import run_scenario
     for name in ("a", "b"):
         run_scenario(SCENARIO_DIR / "head_on_current.toml", tmp_path / name, duration=0.6, plots=False)
     res = subprocess.run([sys.executable, str(ROOT / "tools" / "compare_runs.py"), str(tmp_path / "a"),
@@ -480,7 +480,7 @@ def test_events_do_not_encode_the_kept_rows_and_a_failing_hook_still_finishes_th
 
 @pytest.fixture(scope="module")
 def short_trace(tmp_path_factory):
-    from robofish_cosim.experiments.run import run_scenario
+    from robofish_cosim.experiments.single_run.run import run_scenario
     out = tmp_path_factory.mktemp("short")
     run_scenario(SCENARIO_DIR / "calm.toml", out, duration=3.0, plots=False)
     return (out / "trace.mcap").read_bytes()

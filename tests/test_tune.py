@@ -1,4 +1,4 @@
-"""`robofish tune`: the DQN hyperparameter search (experiments/tune.py, tune_file.py) with tiny
+"""`robofish tune`: the DQN hyperparameter search (experiments/batch/tune.py, tune_file.py) with tiny
 budgets (2 episodes of 4 steps per training): bad tune files are one line before any trial
 runs, a seeded search is reproducible and the same on local workers (and Ray) as serially,
 a rerun resumes (extending a finished search, continuing an interrupted one as if it had not
@@ -14,14 +14,14 @@ import pytest
 
 from cli_process import interrupt_when_recorded
 from robofish_cosim.cli import main as cli
-from robofish_cosim.experiments.execution import Executor
+from robofish_cosim.experiments.batch.execution import Executor
 from robofish_cosim.paths import ROOT
 from robofish_cosim.scenario import ScenarioError
 
 optuna = pytest.importorskip("optuna", reason="Optuna is not installed (pip install 'robofish-cosim[tune]')")
 
-from robofish_cosim.experiments.tune import run_tune  # noqa: E402
-from robofish_cosim.experiments.tune_file import load_tune, parse_tune  # noqa: E402
+from robofish_cosim.experiments.batch.tune import run_tune  # noqa: E402
+from robofish_cosim.experiments.batch.tune_file import load_tune, parse_tune  # noqa: E402
 
 TINY = """name = "tiny"
 trials = {trials}

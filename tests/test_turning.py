@@ -1,4 +1,4 @@
-"""Turning with joint offsets (docs/turning.md, docs/turning.py, scenarios/turn.toml).
+"""Turning with joint offsets (docs/turning.md, studies/turning.py, scenarios/turn.toml).
 
 The documented convention: a positive offset on the joints bends the tail to starboard
 (head-frame -y) and turns the fish clockwise seen from above (psi, counter-clockwise from
@@ -14,14 +14,14 @@ import numpy as np
 import pytest
 
 from robofish_cosim.cosim.fish import PikeSystem
-from robofish_cosim.experiments.run import run_scenario
+from robofish_cosim.experiments.single_run.run import run_scenario
 from robofish_cosim.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def _load(name: str):
-    spec = importlib.util.spec_from_file_location(f"docs_{name}", ROOT / "docs" / f"{name}.py")
+    spec = importlib.util.spec_from_file_location(f"docs_{name}", ROOT / "studies" / f"{name}.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod

@@ -15,7 +15,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT / "docs" / "data"
 SOURCES = DATA / "sources.csv"
-#: docs/results.py's per-seed table of the optimisers, not a measurement
+#: studies/results.py's per-seed table of the optimisers, not a measurement
 GENERATED = {DATA / "results_seeds.csv"}
 MEASUREMENT_FILES = sorted(p for p in DATA.glob("*.csv") if p != SOURCES and p not in GENERATED)
 
@@ -111,7 +111,7 @@ def test_computed_rows_agree_with_the_quoted_ones():
 
 
 def test_tail_tip_geometry_from_the_fmu_parameters():
-    spec = importlib.util.spec_from_file_location("docs_validation", ROOT / "docs" / "validation.py")
+    spec = importlib.util.spec_from_file_location("docs_validation", ROOT / "studies" / "validation.py")
     validation = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(validation)
     g = validation.pike_geometry()
@@ -125,7 +125,7 @@ def test_tail_tip_geometry_from_the_fmu_parameters():
 def test_servo_envelope_is_the_standard_presets():
     """The servo-load metric's envelope comes from the preset, not a copied number."""
     from robofish_cosim.cosim.servo_system import SERVO_PRESETS
-    spec = importlib.util.spec_from_file_location("docs_validation", ROOT / "docs" / "validation.py")
+    spec = importlib.util.spec_from_file_location("docs_validation", ROOT / "studies" / "validation.py")
     validation = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(validation)
     standard = SERVO_PRESETS["standard"]

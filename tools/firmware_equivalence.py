@@ -25,7 +25,7 @@ def main() -> int:
     from agents.online import OnlineConfig, load_agent as load_online
     from firmware_lib import (SCHEDULE, Firmware, agent_define, build_arm_image, build_host_library, qemu_command,
                               random_transitions, servo_limited, vectors_header)
-    from robofish_cosim.experiments.firmware import export_firmware
+    from robofish_cosim.experiments.export.firmware import export_firmware
     from robofish_cosim.paths import fmu_path
     from test_firmware import AGENT, NcpgFmu, run_schedule
     from test_firmware_arm import N_TICKS, TICK_EVERY, observations, toolchain_found
@@ -61,8 +61,8 @@ def main() -> int:
         head = learner.q.net[-1]
         print(f"host  online update, 100 transitions = {learner.online_updates} gradient steps: max |dw| "
               f"{np.abs(w - head.weight.detach().numpy()).max():.2e}, max |db| {np.abs(b - head.bias.detach().numpy()).max():.2e}")
-        from robofish_cosim.experiments.adapt import adapt
-        from robofish_cosim.experiments.run import run_scenario
+        from robofish_cosim.experiments.adaptation.adapt import adapt
+        from robofish_cosim.experiments.single_run.run import run_scenario
         from robofish_cosim.scenario import load_scenario
         from test_firmware import FirmwareController, short_fault_scenario
         sc = short_fault_scenario(tmp)

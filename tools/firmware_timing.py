@@ -123,7 +123,7 @@ def parse(log: Path, mark_addr: int) -> dict[int, tuple[int, int, int, Counter]]
 def stack_report(agent: str) -> int:
     """The stack table of docs/firmware.md (see the module doc)."""
     from firmware_lib import CORTEX_M, build_arm_image, deepest_chain, qemu_command, stack_frames
-    from robofish_cosim.experiments.firmware import export_firmware
+    from robofish_cosim.experiments.export.firmware import export_firmware
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         export_firmware(agent, tmp / "fw")
@@ -148,7 +148,7 @@ def main(argv=None) -> int:
     if args.stack:
         return stack_report(args.agent)
     from firmware_lib import CORTEX_M, build_arm_image
-    from robofish_cosim.experiments.firmware import export_firmware
+    from robofish_cosim.experiments.export.firmware import export_firmware
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         export_firmware(args.agent, tmp / "fw")

@@ -5,12 +5,12 @@
   the quasi-steady fin and the kinematic joints (system PIKE_NCPG).  Gymnasium id
   RoboFish/PikeNCPG-v0.
 - `bounded`: every calibrated coefficient inside a literature bound
-  (experiments/calibration.py, PHYSICAL_BOUNDS; docs/calibration.md), the unsteady fin
+  (experiments/optimisation/calibration.py, PHYSICAL_BOUNDS; docs/calibration.md), the unsteady fin
   (Wagner lift lag and dynamic stall, fmu_src/pike/doc.md) and the standard servo of
   cosim/servo_system.py (the Dynamixel MX-64 class) in the loop.  Gymnasium id RoboFish/PikeNCPG-v1.
 
 The bounded coefficients are the output of `robofish calibrate --configuration bounded`
-(docs/calibration.py regenerates docs/calibration.md with the same fit); they are copied
+(studies/calibration.py regenerates docs/calibration.md with the same fit); they are copied
 here by hand, and tests/test_calibration.py checks that they are a stationary point of
 that fit inside the bounds.
 """

@@ -152,7 +152,7 @@ IDEAL = "ideal"
 
 #: The torque-driven pike's largest RK4 step (its parameter torque_step_max, s) per preset,
 #: from the accuracy study (docs/accuracy.md, "The pike's internal step"; tolerance 0.05 %
-#: on mean u, v range and mean power against a 0.1 ms step; `python docs/pike_step_study.py
+#: on mean u, v range and mean power against a 0.1 ms step; `python -m studies.pike_step
 #: --torque-step-max`): the standard servo (Dynamixel MX-64) at 2.5 ms (0.004 %; at 5 ms the
 #: gaits are within 0.008 %, but a joint at rest chatters: the Coulomb friction smoothed over
 #: friction_velocity is a damping of 0.09 / 0.01 N m s/rad on 0.012 kg m2 of armature, and

@@ -1,5 +1,5 @@
-"""Figures: the paper's CPG figures (`cpg`), swimming (`swim`), plots of a run (`run_plots`),
-DQN's training curve (`training`).  Everything draws off-screen (`pyplot`)."""
+"""Figures drawn from arrays or traces: swimming (`swim`), plots of a run (`run_plots`) and of a
+sweep (`sweep_plots`), the animation (`animate`), DQN's training curve (`training`).  Everything draws off-screen (`pyplot`)."""
 
 
 def pyplot():

@@ -1,4 +1,4 @@
-"""Plots of a sweep's table (experiments/sweep.py): each plotted metric against the axis for
+"""Plots of a sweep's table (experiments/batch/sweep.py): each plotted metric against the axis for
 one axis, a heatmap over the two axes of a two-axis grid (a scatter coloured by the metric
 for drawn points), the metric against each axis for more.  Only complete points are drawn."""
 from __future__ import annotations

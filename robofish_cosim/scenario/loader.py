@@ -49,7 +49,7 @@ validation only refuses, it never changes a value.
     frequency = 0.8
 
     [controller]
-    type = "fixed"                      # or "agent": a trained DQN agent (experiments/controllers.py)
+    type = "fixed"                      # or "agent": a trained DQN agent (experiments/single_run/controllers.py)
     # agent = "../agents/trained/seed0/agent.pt"   # required for "agent", relative to this file
     # online_learning = false           # keep learning while swimming
     # every = 3                         # periods per decision (settle 2 + measure 1, as the env)
