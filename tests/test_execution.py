@@ -113,7 +113,7 @@ def test_without_pdeathsig_a_worker_watches_its_parent(tmp_path):
     import time
     from cli_process import alive
     from robofish_cosim.paths import ROOT
-    child = ("import os, threading, time; from robofish_cosim.experiments import execution as e; "
+    child = ("import os, threading, time; from robofish_cosim.experiments.batch import execution as e; "
              "e.PARENT_WATCH_SECONDS = 0.05; "
              "threading.Thread(target=e._watch_parent, args=(os.getppid(),), daemon=True).start(); "
              "print(os.getpid(), flush=True); time.sleep(60)")
