@@ -47,7 +47,7 @@ def _cpg(args) -> int:
 
 
 def _trace(args) -> int:
-    from .io import trace
+    from .io import trace_text as trace
     if args.action == "info":
         print(trace.info(args.file))
         return 0

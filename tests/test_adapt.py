@@ -14,7 +14,7 @@ from robofish_cosim.experiments.compare import CONTROLLER_NAMES, recovery_time
 from robofish_cosim.envs import PikeNCPGEnv
 from robofish_cosim.paths import SCENARIO_DIR
 from robofish_cosim.scenario import parse_scenario
-from robofish_cosim.io.trace import read_trace
+from robofish_cosim.io.trace_reader import read_trace
 
 AGENT = SCENARIO_DIR.parent / "agents" / "trained" / "seed0" / "agent.pt"  # `robofish train --seed 0`
 

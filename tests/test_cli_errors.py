@@ -214,7 +214,7 @@ def test_a_full_disk_while_tracing(tmp_path, capsys, monkeypatch):
     assert line == f"robofish run: {tmp_path / 'trace.mcap.part'}: No space left on device"
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["status"] == "failed" and "No space left" in s["error"]
-    from robofish_cosim.io.trace import read_trace
+    from robofish_cosim.io.trace_reader import read_trace
     assert read_trace(tmp_path / "trace.mcap").metadata["run_end"]["status"] == "failed"
 
 

@@ -16,7 +16,7 @@ from robofish_cosim.paths import SCENARIO_DIR
 from robofish_cosim.experiments.run import run_scenario
 from robofish_cosim.scenario import (ONLINE_KEYS, REVERT_KEYS, ScenarioError, load_scenario, parse_controller,
                                      parse_scenario)
-from robofish_cosim.io.trace import read_trace
+from robofish_cosim.io.trace_reader import read_trace
 
 AGENT = SCENARIO_DIR.parent / "agents" / "trained" / "seed0" / "agent.pt"
 

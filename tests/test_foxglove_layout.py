@@ -7,7 +7,8 @@ import json
 
 import pytest
 
-from robofish_cosim.io.trace import parse_ros2msg, read_trace
+from robofish_cosim.io.channels import parse_ros2msg
+from robofish_cosim.io.trace_reader import read_trace
 from robofish_cosim.paths import ROOT, SCENARIO_DIR
 
 DOCS = ROOT / "docs"

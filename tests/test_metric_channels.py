@@ -14,7 +14,8 @@ from hypothesis import given, settings, strategies as st
 from robofish_cosim.cosim.body import BodyGeometry
 from robofish_cosim.cosim.fish import PikeSystem, swim_inputs, tail_tip
 from robofish_cosim.io.metric_channels import PERIOD_TOPIC, POINT_TOPIC, MetricChannels
-from robofish_cosim.io.trace import TraceWriter, read_trace
+from robofish_cosim.io.trace import TraceWriter
+from robofish_cosim.io.trace_reader import read_trace
 from robofish_cosim.task.metrics import PER_PERIOD_KEYS, SwimInputs, swim_metrics, swim_metrics_per_period
 
 H = 0.01

@@ -19,7 +19,7 @@ from robofish_cosim.experiments import controllers
 from robofish_cosim.cli import main as cli
 from robofish_cosim.paths import ROOT, SCENARIO_DIR
 from robofish_cosim.experiments.run import run_scenario
-from robofish_cosim.io.trace import read_trace
+from robofish_cosim.io.trace_reader import read_trace
 from robofish_cosim.scenario import load_scenario
 
 CALM = SCENARIO_DIR / "calm.toml"
@@ -216,7 +216,7 @@ def test_a_run_into_a_full_disk_says_so_and_leaves_a_readable_trace(small_disk, 
     """200 kB: the trace fills the disk.  summary.json says failed (from the space the folder
     held back), no process holds the folder, and the .part reads as a truncated trace with
     its channels and the first step."""
-    from robofish_cosim.io.trace import read_trace
+    from robofish_cosim.io.trace_reader import read_trace
     from robofish_cosim.outputs import holder
     out = small_disk / "run"
     assert cli(["run", str(CALM), "--out", str(out), "--duration", "30", "--quiet"]) == 2

@@ -19,7 +19,9 @@ from robofish_cosim.experiments.run import run_scenario
 from robofish_cosim.figures import run_plots
 from robofish_cosim.figures.animate import COMMAND_FALLBACK as ANIMATE_FALLBACK, Motion, drawn_joint_angles
 from robofish_cosim.io.scene import COMMAND_FALLBACK, SceneSpec
-from robofish_cosim.io.trace import TraceWriter, read_trace, to_csv
+from robofish_cosim.io.trace import TraceWriter
+from robofish_cosim.io.trace_reader import read_trace
+from robofish_cosim.io.trace_text import to_csv
 from robofish_cosim.cosim.body import BodyGeometry, body_joint_angles
 from robofish_cosim.scenario import load_scenario
 
@@ -229,7 +231,7 @@ def test_the_env_renders_the_pikes_joints():
 
 
 def test_record_groups_name_fields_by_instance_and_index(tmp_path):
-    from robofish_cosim.io.trace import TypedField, record_groups
+    from robofish_cosim.io.channels import TypedField, record_groups
     refs = ("pike.a[1]", "pike.a[2]", "pike.b[2]", "pike.u", "pike.flag", "lp.der(X)", "lp.der__x")
     recorded = [TypedField(r, "Real", "m") for r in refs] + [TypedField("pike.n", "Integer")]
     groups = record_groups(recorded, carried={"pike.u"})

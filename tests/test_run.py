@@ -13,7 +13,7 @@ from robofish_cosim.experiments import controllers
 from robofish_cosim.cli import main as cli
 from robofish_cosim.paths import SCENARIO_DIR
 from robofish_cosim.experiments.run import run_scenario
-from robofish_cosim.io.trace import read_trace
+from robofish_cosim.io.trace_reader import read_trace
 
 
 def test_run_writes_trace_summary_and_plots(tmp_path):

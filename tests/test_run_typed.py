@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 from robofish_cosim.experiments.run import run_scenario
-from robofish_cosim.io.trace import VALUES_TOPIC, read_trace, to_csv
+from robofish_cosim.io.channels import VALUES_TOPIC
+from robofish_cosim.io.trace_reader import read_trace
+from robofish_cosim.io.trace_text import to_csv
 from robofish_cosim.scenario import parse_scenario
 from testfmus import typed_fmu
 

@@ -221,7 +221,7 @@ def test_env_servo_refused_like_a_scenario():
 def test_servo_run_traces_saturation_temperature_power_and_the_period_metrics(tmp_path):
     """The trace of a servo run: /servo per joint as the servo FMU has it, and
     /metrics/period per whole period, whose mean matches the summary's phase."""
-    from robofish_cosim.io.trace import read_trace
+    from robofish_cosim.io.trace_reader import read_trace
     sc = parse_scenario({"name": "traced", "duration": DURATION, "servo": "hobby"})  # one that saturates
     res = run_scenario(sc, tmp_path / "traced", plots=False)
     (ph,) = res.summary["phases"]

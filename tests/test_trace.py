@@ -27,7 +27,10 @@ from robofish_cosim.paths import ROOT, SCENARIO_DIR, fmu_path
 from robofish_cosim.cosim.fish import PikeSystem
 from robofish_cosim.cosim.body import BodyGeometry, body_joint_angles, link_frames
 from robofish_cosim.io.scene import SceneSpec
-from robofish_cosim.io.trace import SIGNAL_GROUPS, TraceWriter, info, is_indexed, read_trace, to_csv
+from robofish_cosim.io.channels import SIGNAL_GROUPS
+from robofish_cosim.io.trace import TraceWriter
+from robofish_cosim.io.trace_reader import is_indexed, read_trace
+from robofish_cosim.io.trace_text import info, to_csv
 
 
 class _Json(DecoderFactory):
@@ -537,7 +540,7 @@ def test_a_trace_whose_file_fails_is_cut_back_to_whole_records(recorded, tmp_pat
     """A full disk in the middle of a chunk (injected): the file is cut back to the chunk
     before, reads gap-free up to there (truncated, not corrupted), and nothing more is
     written, not even by close, which raises the error and leaves the .part."""
-    from robofish_cosim.io import trace as trace_mod
+    from robofish_cosim.io import mcap_file as trace_mod
     swim, index, _, _, _ = recorded
     steps = np.arange(1, len(swim) + 1)
     limit, real = 60_000, trace_mod._NamedStream.write

@@ -139,7 +139,7 @@ class AgentController:
 
 def decision_channel():
     """The trace channel of an agent's decisions (declared JSON Schema)."""
-    from ..io.trace import EventChannel
+    from ..io.channels import EventChannel
     num, arr = {"type": ["number", "null"]}, {"type": "array", "items": {"type": "number"}}
     return EventChannel("/agent/decision", "robofish.AgentDecision",
                         "DQN agent decisions: observation, reward of the period, Q values, action, learning", {

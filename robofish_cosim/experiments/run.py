@@ -47,7 +47,8 @@ from ..cosim.body import BodyGeometry
 from ..io.disturbance_trace import DisturbanceTrace
 from ..io.metric_channels import MetricChannels
 from ..io.scene import SceneSpec
-from ..io.trace import TraceWriter, TypedField
+from ..io.channels import TypedField
+from ..io.trace import TraceWriter
 from ..outputs import OutputFolder, StagedFile, write_json
 from ..scenario import MAX_DURATION, Scenario, load_scenario
 from ..scenario.checks import duration_steps_problem

@@ -76,7 +76,7 @@ class Motion:
 
     @classmethod
     def of_trace(cls, path: str | Path) -> "Motion":
-        from ..io.trace import read_trace
+        from ..io.trace_reader import read_trace
         tr = read_trace(path)
         pose = tr.table("/world/pose")
         joints = "/pike/joints" if "/pike/joints" in tr.topics() else "/joints"

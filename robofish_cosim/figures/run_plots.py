@@ -92,7 +92,7 @@ def plot_trace(path: str | Path, out_dir: str | Path, note=None) -> list[Path]:
     """Plots of a trace file (robofish trace plot): the joint angles are the pike's own with
     the N-CPG's command dashed beside them; a trace without the pike's (`note(text)` is
     told once) shows the command alone."""
-    from ..io.trace import read_trace
+    from ..io.trace_reader import read_trace
     from .animate import COMMAND_FALLBACK, drawn_joint_angles
     tr = read_trace(path)
     pose, head, cur, forces, joints = (tr.table(t) for t in ("/world/pose", "/head/state", "/current", "/forces", "/joints"))

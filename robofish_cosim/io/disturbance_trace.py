@@ -21,7 +21,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..task.paper import JOINTS
-from .trace import Column, TraceWriter
+from .channels import Column
+from .trace import TraceWriter
 
 TOPIC = "/disturbance"
 SCHEMA = "robofish/msg/Disturbance"

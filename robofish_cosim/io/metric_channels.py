@@ -31,7 +31,8 @@ import numpy as np
 from ..cosim.body import BodyGeometry
 from ..cosim.fish import swim_input_signals, swim_inputs
 from ..task.metrics import SwimInputs, point_lateral_velocity, swim_metrics, swim_metrics_per_period
-from .trace import Column, TraceWriter
+from .channels import Column
+from .trace import TraceWriter
 
 POINT_TOPIC, POINT_SCHEMA = "/metrics/point", "robofish/msg/MetricPoint"
 PERIOD_TOPIC, PERIOD_SCHEMA = "/metrics/period", "robofish/msg/MetricPeriod"
