@@ -10,7 +10,7 @@ from hypothesis import given, settings, strategies as st
 from mcap_ros2._dynamic import serialize_dynamic
 
 from robofish_cosim.io.cdr import CdrLayout
-from robofish_cosim.io.scene import FRAME_TRANSFORMS_SCHEMA, JOINT_STATES_SCHEMA
+from robofish_cosim.io.scene_schemas import FRAME_TRANSFORMS_SCHEMA, JOINT_STATES_SCHEMA
 
 ITEM = "string label\nint32 count\nfloat64 value\nuint32 flags\nfloat64 other"
 SCHEMA = f"builtin_interfaces/Time stamp\ntest_msgs/Item[] items\nfloat64 tail\n{'=' * 80}\n" \

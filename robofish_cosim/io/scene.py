@@ -38,11 +38,11 @@ The scene need not come at the communication rate, and each message of it costs 
 run more than a signal message (BENCHMARKS.md, "Trace"): 20 Hz is what a viewer needs,
 and Foxglove's 3D panel interpolates the transforms between messages; the numeric
 signals stay at the full rate on /signals.  Message times are simulation times, as on
-every channel of the trace.
+every channel of the trace.  The body's entities are drawn in io/scene_body.py, the
+messages' schemas are in io/scene_schemas.py.
 """
 from __future__ import annotations
 
-import functools
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -51,14 +51,14 @@ from typing import Mapping
 import foxglove
 import numpy as np
 from foxglove.channels import SceneUpdateChannel
-from foxglove.messages import (ArrowPrimitive, Color, CylinderPrimitive, LinePrimitive,
-                               LinePrimitiveLineType, Point3, Pose, Quaternion, SceneEntity, SceneUpdate,
-                               SpherePrimitive, TextPrimitive, Timestamp, TriangleListPrimitive, Vector3)
-from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from foxglove.messages import (ArrowPrimitive, Color, LinePrimitive, LinePrimitiveLineType, Pose, Quaternion,
+                               SceneEntity, SceneUpdate, TextPrimitive, Timestamp, Vector3)
 
 from ..task.paper import JOINTS
 from ..cosim.body import BodyGeometry
 from .cdr import CdrLayout
+from .scene_body import IDENTITY, body_entities
+from .scene_schemas import FRAME_TRANSFORMS_SCHEMA, JOINT_STATES_SCHEMA, protobuf_class
 
 SCENE_RATE = 20.0       # Hz: /tf, /scene/current
 JOINT_STATES_RATE = 10.0  # Hz: /joint_states
@@ -68,45 +68,9 @@ TRAIL_SECONDS = 20.0    # how much of the path the trail shows
 ARROW_SCALE = 3.0       # m of arrow per m/s of current
 ARROW_HEIGHT = 0.12     # m above the head
 
-BODY_COLOR = Color(r=0.95, g=0.55, b=0.15, a=0.85)
-FIN_COLOR = Color(r=0.85, g=0.3, b=0.05, a=0.9)
-OUTLINE_COLOR = Color(r=0.1, g=0.1, b=0.1, a=1.0)
 TRAIL_COLOR = Color(r=0.2, g=0.7, b=1.0, a=1.0)
 CURRENT_COLOR = Color(r=0.1, g=0.35, b=1.0, a=1.0)
 LABEL_COLOR = Color(r=1.0, g=1.0, b=1.0, a=1.0)
-IDENTITY = Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
-ORIGIN = Vector3(x=0.0, y=0.0, z=0.0)
-
-TOPICS = {"/tf": "foxglove_msgs/msg/FrameTransforms", "/joint_states": "foxglove_msgs/msg/JointStates",
-          "/joint_command": "foxglove_msgs/msg/JointStates",
-          "/scene/body": "foxglove.SceneUpdate", "/scene/trail": "foxglove.SceneUpdate",
-          "/scene/current": "foxglove.SceneUpdate"}
-
-
-_ROS2_SEPARATOR = "=" * 80
-_ROS2_DEPENDENCIES = {
-    "builtin_interfaces/Time": "int32 sec\nuint32 nanosec",
-    "geometry_msgs/Vector3": "float64 x\nfloat64 y\nfloat64 z",
-    "geometry_msgs/Quaternion": "float64 x\nfloat64 y\nfloat64 z\nfloat64 w",
-    "foxglove_msgs/FrameTransform": "builtin_interfaces/Time timestamp\nstring parent_frame_id\nstring child_frame_id\n"
-                                    "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation",
-    "foxglove_msgs/JointState": "string name\nfloat64 position\nfloat64 velocity\nfloat64 acceleration\n"
-                                "float64 effort  # N m (NaN: no torque recorded, or a command)",
-}
-
-
-def _ros2_schema(name: str, definition: str, dependencies: list[str]) -> foxglove.Schema:
-    """A ros2msg schema as rosbag2 writes them: the message, then each type it uses."""
-    text = "\n".join([definition] + [f"{_ROS2_SEPARATOR}\nMSG: {d}\n{_ROS2_DEPENDENCIES[d]}" for d in dependencies])
-    return foxglove.Schema(name=name, encoding="ros2msg", data=(text + "\n").encode())
-
-
-FRAME_TRANSFORMS_SCHEMA = _ros2_schema(
-    TOPICS["/tf"], "foxglove_msgs/FrameTransform[] transforms",
-    ["foxglove_msgs/FrameTransform", "builtin_interfaces/Time", "geometry_msgs/Vector3", "geometry_msgs/Quaternion"])
-JOINT_STATES_SCHEMA = _ros2_schema(
-    TOPICS["/joint_states"], "builtin_interfaces/Time timestamp\nfoxglove_msgs/JointState[] joints",
-    ["builtin_interfaces/Time", "foxglove_msgs/JointState"])
 
 
 @dataclass(frozen=True)
@@ -130,18 +94,6 @@ class SceneSpec:
                    max(2, int(round(TRAIL_SECONDS / (spacing * comm_step)))),
                    max(1, int(round(rate / JOINT_STATES_RATE))), comm_step)
 
-
-@functools.cache
-def protobuf_class(sdk_type):
-    """The protobuf message class of one of foxglove-sdk's well-known types, built from the
-    schema the SDK writes (its FileDescriptorSet): the /scene/trail message is kept and
-    filled in place, and serialized by protobuf (upb), rather than built again as the
-    SDK's objects for every message.  Returns (class, schema)."""
-    schema = sdk_type.get_schema()
-    pool = descriptor_pool.DescriptorPool()
-    for fd in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
-        pool.Add(fd)
-    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name)), schema
 
 
 def needed_signals() -> list[str]:
@@ -171,38 +123,6 @@ def _stamp(ns: int) -> Timestamp:
 def _z_rotation(angle: float) -> Quaternion:
     return Quaternion(x=0.0, y=0.0, z=math.sin(0.5 * angle), w=math.cos(0.5 * angle))
 
-
-def _loop(points_xy: np.ndarray, z: float) -> LinePrimitive:
-    return LinePrimitive(type=LinePrimitiveLineType.LineLoop, thickness=0.004, color=OUTLINE_COLOR,
-                         points=[Point3(x=float(px), y=float(py), z=z) for px, py in points_xy])
-
-
-def body_entities(body: BodyGeometry, stamp: Timestamp) -> list[SceneEntity]:
-    """The head, the links and the fin, each locked to its frame (see cosim/body.py)."""
-    ents = [SceneEntity(timestamp=stamp, frame_id="head", id="head", frame_locked=True,
-                        spheres=[SpherePrimitive(pose=Pose(position=ORIGIN, orientation=IDENTITY), color=BODY_COLOR,
-                                                 size=Vector3(x=body.head_length, y=body.head_width,
-                                                              z=body.head_height))],
-                        lines=[_loop(body.head_outline(), 0.5 * body.head_height + 0.002)])]
-    along_x = Quaternion(x=0.0, y=math.sqrt(0.5), z=0.0, w=math.sqrt(0.5))  # the cylinder's axis (z) onto -x..x
-    for b in range(1, JOINTS + 1):
-        ln, w, h = body.link_length[b - 1], body.link_width[b - 1], body.link_height[b - 1]
-        ents.append(SceneEntity(
-            timestamp=stamp, frame_id=f"link{b}", id=f"link{b}", frame_locked=True,
-            cylinders=[CylinderPrimitive(pose=Pose(position=Vector3(x=-0.5 * ln, y=0.0, z=0.0), orientation=along_x),
-                                         size=Vector3(x=h, y=w, z=ln), bottom_scale=1.0, top_scale=1.0,
-                                         color=BODY_COLOR)],
-            lines=[_loop(body.link_outline(b), 0.5 * h + 0.002)]))
-    fin = body.fin_side()  # (x, z) corners in the link-4 frame
-    corners = [Point3(x=float(px), y=0.0, z=float(pz)) for px, pz in fin]
-    ents.append(SceneEntity(
-        timestamp=stamp, frame_id="link4", id="fin", frame_locked=True,
-        triangles=[TriangleListPrimitive(pose=Pose(position=ORIGIN, orientation=IDENTITY), color=FIN_COLOR,
-                                         points=[corners[0], corners[1], corners[2],
-                                                 corners[0], corners[2], corners[3]])],
-        lines=[LinePrimitive(type=LinePrimitiveLineType.LineLoop, thickness=0.004, color=OUTLINE_COLOR,
-                             points=corners)]))
-    return ents
 
 
 class SceneWriter:
