@@ -41,7 +41,6 @@ Channels (topics) and what they carry:
                         the 3D scene for Foxglove (io/scene.py), 20 Hz: the body at the
                         pike's own joint angles, the N-CPG's command beside them
 
-
 One message per step and not one per group: the writer's cost is per message (about
 1 us each, BENCHMARKS.md "Trace"), so six groups at 100 Hz would cost a quarter of the
 run by themselves.  The signal channels are `cdr` messages with a `ros2msg` schema of
