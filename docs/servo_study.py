@@ -37,7 +37,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from robofish_cosim.cosim.fmu import FMU, FMUError  # noqa: E402
+from robofish_cosim.cosim.fmu import FMU  # noqa: E402
+from robofish_cosim.cosim.fmu_errors import FMUError  # noqa: E402
 from robofish_cosim.cosim.servo_system import PIKE_TORQUE_DRIVEN, SERVO_PRESETS, servo_parameters  # noqa: E402
 from robofish_cosim.paths import fmu_path  # noqa: E402
 

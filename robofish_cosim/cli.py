@@ -473,7 +473,7 @@ def _input_error(e: BaseException) -> str | None:
     import zipfile
     from .experiments.controllers import ControllerUnavailable
     from .errors import InputError
-    from .cosim.fmu import FMUError
+    from .cosim.fmu_errors import FMUError
     from .scenario import ScenarioError
     if isinstance(e, (InputError, ScenarioError, ControllerUnavailable, FMUError, zipfile.BadZipFile)):
         msg = str(e)

@@ -413,7 +413,9 @@ def test_an_fmu_archive_with_an_unsafe_entry_is_one_line(tmp_path, capsys, entry
     line = one_line(capsys, "robofish run:")
     assert f"{fmu}: {expected}" in line, line
     assert not (tmp_path / "o").exists() and not (tmp_path.parent / "escaped.txt").exists()
-    from robofish_cosim.cosim.fmu import FMU, FMUError, extract_fmu
+    from robofish_cosim.cosim.fmu import FMU
+    from robofish_cosim.cosim.fmu_archive import extract_fmu
+    from robofish_cosim.cosim.fmu_errors import FMUError
     with pytest.raises(FMUError, match=re.escape(expected)):
         FMU(fmu)
     with pytest.raises(FMUError):
@@ -424,7 +426,7 @@ def test_an_fmu_archive_with_an_unsafe_entry_is_one_line(tmp_path, capsys, entry
 def test_a_zip_bomb_is_refused_from_its_central_directory(tmp_path, capsys, monkeypatch):
     """An entry that inflates beyond the budget: refused before any byte of it is inflated
     (the budget lowered to 4 MiB here, so that the bomb is small)."""
-    from robofish_cosim.cosim import fmu as fmu_mod
+    from robofish_cosim.cosim import fmu_archive as fmu_mod
     monkeypatch.setattr(fmu_mod, "MAX_FMU_BYTES", 4 * 1024 ** 2)
     bomb = _fmu_with(tmp_path, "bomb.fmu", ("resources/zeros.bin", bytes(8 * 1024 ** 2)))
     assert bomb.stat().st_size < 400_000  # 8 MiB of zeros in a few kB
@@ -446,7 +448,7 @@ def test_a_zip_bomb_is_refused_from_its_central_directory(tmp_path, capsys, monk
 def test_extraction_counts_what_it_writes(tmp_path, monkeypatch):
     """A central directory that understates the sizes passes the check; the extractor's own
     count still stops it at the budget, as zipfile stops a member at its declared size."""
-    from robofish_cosim.cosim import fmu as fmu_mod
+    from robofish_cosim.cosim import fmu_archive as fmu_mod
     fmu = _fmu_with(tmp_path, "big.fmu", ("resources/zeros.bin", bytes(3 * 1024 ** 2)))
     monkeypatch.setattr(fmu_mod, "archive_problem", lambda z: None)  # as if the directory lied
     monkeypatch.setattr(fmu_mod, "MAX_FMU_BYTES", 2 * 1024 ** 2)

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from robofish_cosim.cosim.fmu import FMUError
+from robofish_cosim.cosim.fmu_errors import FMUError
 from robofish_cosim.cosim.servo_system import (PIKE_TORQUE_DRIVEN, SERVO_CONNECTIONS, SERVO_ORDER, SERVO_SYSTEM,
                                                servo_parameters)
 

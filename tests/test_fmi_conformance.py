@@ -24,7 +24,8 @@ from fmpy import read_model_description
 
 import fmu_build
 from fmu_build.sources import source_date
-from robofish_cosim.cosim.fmu import FMU, FMUError
+from robofish_cosim.cosim.fmu import FMU
+from robofish_cosim.cosim.fmu_errors import FMUError
 from robofish_cosim.paths import fmu_path
 
 MODELS = ("NCPG", "Pike", "Servo")

@@ -11,7 +11,7 @@ import struct
 import numpy as np
 import pytest
 
-from robofish_cosim.cosim.fmu import FMUError
+from robofish_cosim.cosim.fmu_errors import FMUError
 from test_fmu_safety import HEADER, open_fmu, stepped, tamper, unzipped  # noqa: F401 - the fixture
 
 # A serialized state: the 64-byte text header, then the snapshot (magic, size, 40-byte

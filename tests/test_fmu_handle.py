@@ -11,7 +11,8 @@ import fmpy
 import pytest
 
 from fmu_files import private_tempdir, repack
-from robofish_cosim.cosim.fmu import FMU, FMUError
+from robofish_cosim.cosim.fmu import FMU
+from robofish_cosim.cosim.fmu_errors import FMUError
 from robofish_cosim.paths import fmu_path
 from robofish_cosim.cosim.fish import PikeSystem
 

@@ -15,7 +15,8 @@ import pytest
 from fmpy import read_model_description
 
 from fmu_harness import build_driver, run_driver, sanitizer_binaries, sanitizer_clean
-from robofish_cosim.cosim.fmu import FMU, FMUError
+from robofish_cosim.cosim.fmu import FMU
+from robofish_cosim.cosim.fmu_errors import FMUError
 from robofish_cosim.paths import fmu_path
 from robofish_cosim.cosim.fish import PikeSystem
 from robofish_cosim.task.command import CPGCommand

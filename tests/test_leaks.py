@@ -18,7 +18,8 @@ import pytest
 import robofish_cosim  # noqa: F401  (registers the env)
 from fmu_files import private_tempdir
 from robofish_cosim.envs import PikeNCPGEnv
-from robofish_cosim.cosim.fmu import FMU, FMUError
+from robofish_cosim.cosim.fmu import FMU
+from robofish_cosim.cosim.fmu_errors import FMUError
 from robofish_cosim.cosim.master import MasterError
 from robofish_cosim.paths import fmu_path
 from robofish_cosim.cosim.fish import PikeSystem

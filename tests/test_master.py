@@ -8,7 +8,8 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from robofish_cosim.cosim.fmu import FMU, FMUError
+from robofish_cosim.cosim.fmu import FMU
+from robofish_cosim.cosim.fmu_errors import FMUError
 from robofish_cosim.cosim.master import Master, MasterError
 from robofish_cosim.paths import fmu_path
 from robofish_cosim.cosim.fish import PikeSystem

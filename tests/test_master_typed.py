@@ -7,7 +7,8 @@ import fmpy
 import numpy as np
 import pytest
 
-from robofish_cosim.cosim.fmu import FMU, FMUError, StepDiscarded
+from robofish_cosim.cosim.fmu import FMU
+from robofish_cosim.cosim.fmu_errors import FMUError, StepDiscarded
 from robofish_cosim.cosim.master import JACOBI, Master, MasterError
 from testfmus import typed_fmu
 

@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from robofish_cosim.cosim.fmu import FMU, FMUError
+from robofish_cosim.cosim.fmu import FMU
+from robofish_cosim.cosim.fmu_errors import FMUError
 from robofish_cosim.experiments.cpg_alone import OUTPUTS, run_ncpg, steady_frequency, steady_lags_deg
 from robofish_cosim.task.command import cpg_inputs
 from robofish_cosim.task.paper import PAPER_AMPLITUDES_DEG, PAPER_FREQUENCY_HZ, PAPER_PHASE_LAGS_DEG

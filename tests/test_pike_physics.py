@@ -12,7 +12,8 @@ import re
 import numpy as np
 import pytest
 
-from robofish_cosim.cosim.fmu import FMU, FMUError
+from robofish_cosim.cosim.fmu import FMU
+from robofish_cosim.cosim.fmu_errors import FMUError
 from robofish_cosim.paths import fmu_path
 
 DEG = math.pi / 180

@@ -247,7 +247,7 @@ def test_any_text_file_gives_a_clear_error(tmp_path_factory, text):
 # ---------------------------------------------------------------------- what the FMUs accept
 
 from fmu_files import private_tempdir, repack, with_limits  # noqa: E402
-from robofish_cosim.cosim.fmu import FMUError  # noqa: E402
+from robofish_cosim.cosim.fmu_errors import FMUError  # noqa: E402
 from robofish_cosim.cosim.fish import MAX_COMM_STEP  # noqa: E402
 from robofish_cosim.task.command import CPGCommand  # noqa: E402
 

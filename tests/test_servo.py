@@ -9,7 +9,8 @@ import re
 import numpy as np
 import pytest
 
-from robofish_cosim.cosim.fmu import FMU, FMUError
+from robofish_cosim.cosim.fmu import FMU
+from robofish_cosim.cosim.fmu_errors import FMUError
 from robofish_cosim.cosim.servo_system import PRESET_NAMES, SERVO_PRESETS, SERVO_SCALAR_PARAMETERS, servo_parameters
 from robofish_cosim.paths import fmu_path
 

@@ -12,7 +12,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from robofish_cosim.cosim.fmu import FMU, FMUError
+from robofish_cosim.cosim.fmu import FMU
+from robofish_cosim.cosim.fmu_errors import FMUError
 from robofish_cosim.cosim.servo_system import IDEAL, PIKE_TORQUE_DRIVEN, SERVO_SYSTEM, servo_parameters
 from robofish_cosim.cosim.system import PIKE_NCPG, PIKE_OUTPUTS
 from robofish_cosim.paths import fmu_path

@@ -25,7 +25,8 @@ import math
 import numpy as np
 import pytest
 
-from robofish_cosim.cosim.fmu import FMU, FMUError
+from robofish_cosim.cosim.fmu import FMU
+from robofish_cosim.cosim.fmu_errors import FMUError
 from robofish_cosim.paths import fmu_path
 from test_fmu_safety import last_successful_time
 

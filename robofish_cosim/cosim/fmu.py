@@ -1,231 +1,49 @@
 """One FMI 2.0 co-simulation FMU under fmpy: extracted once, instantiated once, reused.
 
-A broken FMU file (not a zip, truncated, damaged, no binary for this platform, a binary
-that does not load) raises FMUError naming the file and what is wrong.  `close()` (or
-leaving a `with` block) frees the FMU states still held, the instance and the library
-and removes the extracted folder; an FMU nobody closes does so when it is collected or
-the interpreter exits (weakref.finalize), and one that fails half-way through its
-construction before it raises.
-
-Variables are addressed by name when setting up and through preallocated ctypes
-buffers (`RealBuffer`) in hot loops, so a step costs one batched set, one doStep and
-one batched get, with no per-variable Python work.
+The file is checked and read first (model_description.py, fmu_archive.py); a broken one,
+or a binary that does not load, raises FMUError naming the file and what is wrong.
+`close()` (or leaving a `with` block) frees the FMU states still held, the instance and
+the library and removes the extracted folder (fmu_resources.py); an FMU nobody closes
+does so when it is collected or the interpreter exits (weakref.finalize), and one that
+fails half-way through its construction before it raises.  Variables are addressed by
+name when setting up and through preallocated ctypes buffers (`RealBuffer`, and the raw
+entry points `RawCalls`) in hot loops.
 
 Every FMI 2.0 type is first-class: `get` and `set` dispatch on each variable's declared
 type (Real: fmi2Get/SetReal; Integer and Enumeration: fmi2Get/SetInteger; Boolean:
 fmi2Get/SetBoolean; String: fmi2Get/SetString) and check a value against its type (and
-an Enumeration's items) before it reaches the FMU (`coerce`).  The capability flags of
-<CoSimulation> are honoured: taking or setting an FMU state (`get_state`, `set_state`)
-on an FMU that declares canGetAndSetFMUstate = false, serializing one that declares
-canSerializeFMUstate = false, or changing the communication step of one that declares
-canHandleVariableCommunicationStepSize = false raises FMUError naming the flag, before
-the FMU is called.  An fmi2Discard from doStep raises `StepDiscarded` (an FMUError) with
-what the FMU says about it (fmi2Terminated, fmi2LastSuccessfulTime), so that a caller
-can end the run cleanly, as fmpy's simulate_fmu does.
-
-An FMU's log messages are kept formatted with their arguments (FMI 2.0 section 2.1.5:
-printf directives in the message, the values after it), through fmpy's native logger
-proxy: "stopped at %g" with 0.5 is kept as "stopped at 0.5" (`claim_logger`).
-
-An FMU is a user's file, hostile until checked: its archive is read from its central
-directory before anything is extracted (`archive_problem`: at most MAX_FMU_ENTRIES
-entries and MAX_FMU_BYTES uncompressed, a modelDescription.xml of at most
-MAX_DESCRIPTION_BYTES, no absolute, escaping or backslashed path, no symbolic link) and
-extracted by `extract_fmu` alone, which counts the bytes it writes
-against the same budget (a member cannot inflate past its declared size: zipfile stops
-there and its CRC check fails).
+an Enumeration's items) before it reaches the FMU (`coerce`, variables.py).  The
+capability flags of <CoSimulation> are honoured: taking or setting an FMU state
+(`get_state`, `set_state`) on an FMU that declares canGetAndSetFMUstate = false,
+serializing one that declares canSerializeFMUstate = false, or changing the
+communication step of one that declares canHandleVariableCommunicationStepSize = false
+raises FMUError naming the flag, before the FMU is called.  An fmi2Discard from doStep
+raises `StepDiscarded` (an FMUError); log messages are kept formatted (fmu_log.py).
 """
 from __future__ import annotations
 
 import ctypes
-import itertools
-import math
 import os
-import shutil
-import stat
 import tempfile
 import weakref
-import zipfile
-import zlib
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Mapping, Sequence
+from typing import Iterable, Mapping, Sequence
 
 import fmpy
 import numpy as np
-from fmpy import read_model_description, sharedLibraryExtension, supported_platforms
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2StepFinishedTYPE)
+                       fmi2StepFinishedTYPE)
 from fmpy import calloc, free
 
-FMI2_STATUS = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending")
-FMI2_DISCARD = 2
-#: the FMI 2.0 variable types, and the fmi2Get/fmi2Set family each is accessed with
-FMI2_TYPES = ("Real", "Integer", "Enumeration", "Boolean", "String")
-ACCESS = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean", "String": "String"}
-_INT32 = (-2 ** 31, 2 ** 31 - 1)
+from .fmu_archive import extract_fmu
+from .fmu_errors import FMI2_DISCARD, FMI2_STATUS, FMUError, StepDiscarded
+from .fmu_log import _Log, _logger_callbacks, claim_logger
+from .fmu_resources import _Resources
+from .model_description import read_fmu
+from .raw_calls import RawCalls
+from .variables import Variable, coerce
+
 _fmi2LastSuccessfulTime, _fmi2Terminated = 2, 3  # fmi2StatusKind (fmi2Functions.h)
-
-
-class FMUError(RuntimeError):
-    """An FMU file is broken or an FMI call failed; the message names the file (and the
-    instance) and holds what went wrong or what the FMU logged."""
-
-
-class StepDiscarded(FMUError):
-    """fmi2DoStep returned fmi2Discard: the FMU could not compute the step (a clean end of
-    the run for a fixed-step master).  `time` is the step's start, `terminated` the FMU's
-    fmi2Terminated status and `last_successful_time` its fmi2LastSuccessfulTime (None
-    where the FMU does not say)."""
-
-    def __init__(self, message: str, time: float, terminated: bool | None, last_successful_time: float | None):
-        super().__init__(message)
-        self.time, self.terminated, self.last_successful_time = time, terminated, last_successful_time
-
-
-#: The budget of an FMU archive (module docstring): entries, and bytes once extracted.
-MAX_FMU_ENTRIES = 10_000
-MAX_FMU_BYTES = 1024 ** 3
-MAX_DESCRIPTION_BYTES = 64 * 1024 ** 2  # modelDescription.xml, parsed in memory
-
-
-def _entry_problem(info: zipfile.ZipInfo) -> str | None:
-    """What makes the archive entry `info` unsafe to extract (None: nothing)."""
-    name = info.filename
-    if "\\" in name:
-        return f"entry {name!r} has a backslash: expected forward slashes only (FMI 2.0, section 2.5)"
-    if name.startswith("/") or ":" in name:
-        return f"entry {name!r} is an absolute path: expected a path inside the FMU"
-    if ".." in name.split("/"):
-        return f"entry {name!r} leads out of the FMU's folder ('..'): expected a path inside the FMU"
-    if stat.S_ISLNK(info.external_attr >> 16):
-        return f"entry {name!r} is a symbolic link: expected files and folders only"
-    return None
-
-
-def archive_problem(z: zipfile.ZipFile) -> str | None:
-    """What in the central directory of the FMU archive `z` is beyond the budget or unsafe
-    to extract (None: nothing)."""
-    infos = z.infolist()
-    if len(infos) > MAX_FMU_ENTRIES:
-        return f"{len(infos)} entries in the archive: expected at most {MAX_FMU_ENTRIES}"
-    total = sum(i.file_size for i in infos)
-    if total > MAX_FMU_BYTES:
-        return (f"{total / 1024 ** 2:.0f} MiB once extracted: expected at most {MAX_FMU_BYTES / 1024 ** 2:.0f} MiB "
-                f"(the archive holds {sum(i.compress_size for i in infos) / 1024 ** 2:.1f} MiB compressed)")
-    for info in infos:
-        problem = _entry_problem(info)
-        if problem:
-            return problem
-        if info.filename == "modelDescription.xml" and info.file_size > MAX_DESCRIPTION_BYTES:
-            return (f"modelDescription.xml of {info.file_size / 1024 ** 2:.0f} MiB: expected at most "
-                    f"{MAX_DESCRIPTION_BYTES / 1024 ** 2:.0f} MiB")
-    return None
-
-
-def extract_fmu(path: str | Path, dest: str | Path, include: Callable[[str], bool] | None = None) -> Path:
-    """Extract the members of the FMU archive `path` that `include(name)` selects (all by
-    default) into the folder `dest`; the archive is checked first (`archive_problem`) and
-    the bytes written are counted against MAX_FMU_BYTES.  FMUError names the file and what
-    is wrong."""
-    path, dest = Path(path), Path(dest).resolve()
-    written = 0
-    try:
-        with zipfile.ZipFile(path) as z:
-            problem = archive_problem(z)
-            if problem:
-                raise FMUError(f"{path}: {problem}")
-            for info in z.infolist():
-                if include is not None and not include(info.filename):
-                    continue
-                target = (dest / info.filename).resolve()
-                if target != dest and dest not in target.parents:  # (archive_problem refused these already)
-                    raise FMUError(f"{path}: entry {info.filename!r} leads out of the FMU's folder")
-                if info.is_dir():
-                    target.mkdir(parents=True, exist_ok=True)
-                    continue
-                target.parent.mkdir(parents=True, exist_ok=True)
-                with z.open(info) as src, open(target, "wb") as out:
-                    while chunk := src.read(1 << 20):
-                        written += len(chunk)
-                        if written > MAX_FMU_BYTES:
-                            raise FMUError(f"{path}: more than {MAX_FMU_BYTES / 1024 ** 2:.0f} MiB once extracted: "
-                                           "expected at most that")
-                        out.write(chunk)
-    except (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError) as e:
-        raise FMUError(f"{path}: damaged zip archive, cannot be extracted ({type(e).__name__}: {e})") from None
-    return dest
-
-
-def _zip_problem(path: Path, test_members: bool) -> str | None:
-    """What is wrong with `path` as a zip archive (None: nothing); `test_members` also
-    checks every member's CRC (reads the whole archive)."""
-    try:
-        size = path.stat().st_size
-        with open(path, "rb") as fh:
-            magic = fh.read(4)
-    except OSError as e:
-        return f"cannot be read ({e.strerror or e})"
-    if size == 0:
-        return "empty file (0 bytes): an FMU is a zip archive"
-    if magic[:2] != b"PK":
-        return f"not a zip archive (it starts with {magic!r}; an FMU is a zip archive)"
-    try:
-        with zipfile.ZipFile(path) as z:
-            unsafe = archive_problem(z)  # before a member is read: testzip inflates them all
-            bad = z.testzip() if test_members and unsafe is None else None
-    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, NotImplementedError) as e:
-        return f"truncated or damaged zip archive ({size} bytes: {e})"
-    if unsafe is not None:
-        return unsafe
-    if bad is not None:
-        return f"damaged zip archive: member {bad} fails its CRC check"
-    return None
-
-
-def read_fmu(path: str | Path, test_members: bool = True):
-    """The model description (fmpy's `read_model_description`) of the FMI 2.0
-    co-simulation FMU file `path`, checked first: a readable zip archive (every member's
-    CRC too, unless `test_members` is false), a valid modelDescription.xml,
-    co-simulation, a binary for this platform.  Anything else raises FMUError naming the
-    file and what is wrong; a missing file FileNotFoundError."""
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"FMU not found: {path} (build it with `robofish build`)")
-    if not path.is_file():
-        raise FMUError(f"{path}: not an FMU file (a directory)")
-    problem = _zip_problem(path, test_members)
-    if problem:
-        raise FMUError(f"{path}: {problem}")
-    try:
-        md = read_model_description(str(path))
-    except KeyError:
-        raise FMUError(f"{path}: a zip archive without modelDescription.xml (not an FMU)") from None
-    except Exception as e:  # lxml syntax errors, fmpy's ValidationError, unsupported versions
-        detail = " ".join(str(e).split())
-        raise FMUError(f"{path}: modelDescription.xml is not a valid FMI model description "
-                       f"({type(e).__name__}: {detail[:300]})") from None
-    if md.fmiVersion != "2.0":
-        raise FMUError(f"{path}: an FMI {md.fmiVersion} FMU: expected FMI 2.0")
-    if md.coSimulation is None:
-        raise FMUError(f"{path}: not a co-simulation FMU (modelName '{md.modelName}' has no <CoSimulation>)")
-    binary = f"binaries/{fmpy.platform}/{md.coSimulation.modelIdentifier}{sharedLibraryExtension}"
-    with zipfile.ZipFile(path) as z:
-        names = set(z.namelist())
-    if binary not in names:
-        has = ", ".join(supported_platforms(str(path))) or "nothing"
-        raise FMUError(f"{path}: no binary for this platform ({fmpy.platform}): expected {binary}; "
-                       f"the FMU has: {has} (rebuild it here, e.g. `robofish build`)")
-    return md
-
-
-def check_role(md, expected: str, path: Path, what: str) -> None:
-    """Raise FMUError if the FMU described by `md` is not the model `expected` (by
-    modelName or modelIdentifier): `what` names the argument or key it was given as."""
-    mid = md.coSimulation.modelIdentifier if md.coSimulation is not None else None
-    if expected not in (md.modelName, mid):
-        raise FMUError(f"{what} = {path}: expected the {expected} FMU (modelName '{expected}'), "
-                       f"got modelName '{md.modelName}' (modelIdentifier '{mid}')")
 
 
 def _items(v) -> tuple[int, ...]:
@@ -240,185 +58,6 @@ def _items(v) -> tuple[int, ...]:
 def _needed(name: str) -> bool:
     return (name == "modelDescription.xml" or name.startswith(f"binaries/{fmpy.platform}/")
             or name.startswith("resources/"))
-
-
-class _Log:
-    """The FMU's logger callback: keeps the messages (no reference to the FMU object,
-    so that an FMU nobody closes can still be collected)."""
-
-    def __init__(self):
-        self.messages: list[tuple[str, str, str]] = []
-
-    def __call__(self, env, instance_name, status, category, message):
-        self.messages.append((FMI2_STATUS[status] if 0 <= status < len(FMI2_STATUS) else str(status),
-                              (category or b"").decode(errors="replace"),
-                              (message or b"").decode(errors="replace")))
-        if len(self.messages) > 1000:
-            del self.messages[:500]
-
-
-# FMI 2.0 section 2.1.5: an FMU's log message may hold printf directives for arguments
-# that follow it; the importer's logger formats them.  A ctypes callback cannot read C
-# varargs, so the message goes through fmpy's native proxy (fmpy.logging.addLoggerProxy),
-# which formats it with vsnprintf and calls one Python logger per process: `_route`,
-# which hands it to the `_Log` of the instance it came from (its componentEnvironment,
-# a key of `_ROUTES`).  fmpy's own simulate_fmu points that proxy at its logger; every
-# FMU object and Master.step point it back (`claim_logger`).
-try:
-    from fmpy.logging import addLoggerProxy as _add_logger_proxy
-except Exception:  # noqa: BLE001 - fmpy without its native logging library: messages unformatted
-    _add_logger_proxy = None
-
-_ROUTES: "weakref.WeakValueDictionary[int, _Log]" = weakref.WeakValueDictionary()
-_ROUTE_KEYS = itertools.count(1)
-
-
-def _route(env, instance_name, status, category, message):
-    log = _ROUTES.get(env or 0)
-    if log is not None:
-        log(env, instance_name, status, category, message)
-
-
-_ROUTER = fmi2CallbackLoggerTYPE(_route)
-
-
-def claim_logger() -> None:
-    """Point fmpy's formatting proxy at `_route` (again, if fmpy's simulate_fmu took it)."""
-    if _add_logger_proxy is not None:
-        probe = fmi2CallbackFunctions()
-        probe.logger = _ROUTER
-        _add_logger_proxy(ctypes.byref(probe))
-
-
-def _logger_callbacks(log: "_Log") -> fmi2CallbackFunctions:
-    """Callbacks whose logger reaches `log` with each message formatted."""
-    cb = fmi2CallbackFunctions()
-    if _add_logger_proxy is None:
-        cb.logger = fmi2CallbackLoggerTYPE(log)
-        return cb
-    key = next(_ROUTE_KEYS)
-    _ROUTES[key] = log
-    cb.componentEnvironment = key
-    cb.logger = _ROUTER
-    _add_logger_proxy(ctypes.byref(cb))  # cb.logger is now the proxy, which calls _route
-    return cb
-
-
-
-class _Resources:
-    """What an FMU object holds outside Python: the loaded library and instance, the FMU
-    states handed out and not freed yet, the extracted folder.  `release` frees all of
-    it once (FMU.close, or the FMU's finalizer at garbage collection or interpreter exit)."""
-
-    def __init__(self, unzip_dir: str, own_unzip: bool):
-        self.pid = os.getpid()  # a forked child leaves its parent's instance and folder alone
-        self.unzip_dir = unzip_dir
-        self.own_unzip = own_unzip
-        self.slave: FMU2Slave | None = None
-        self.callbacks = None       # kept alive while the instance lives (C holds pointers to it)
-        self.log = None             # the instance's _Log, which _ROUTES holds weakly
-        self.instantiated = False
-        self.states: dict[int, ctypes.c_void_p] = {}
-
-    def release(self) -> None:
-        if os.getpid() != self.pid:
-            return
-        s = self.slave
-        try:
-            if s is not None:
-                if self.instantiated:
-                    for state in list(self.states.values()):
-                        s.dll.fmi2FreeFMUstate(s.component, ctypes.byref(state))
-                    self.states.clear()
-                    self.instantiated = False
-                    s.freeInstance()  # fmi2FreeInstance, then unload the library
-                else:
-                    s.freeLibrary()
-                self.slave = None
-        finally:
-            if self.own_unzip:
-                shutil.rmtree(self.unzip_dir, ignore_errors=True)
-
-
-@dataclass(frozen=True)
-class Variable:
-    name: str
-    vr: int
-    type: str  # one of FMI2_TYPES
-    causality: str
-    variability: str
-    unit: str | None
-    start: str | None
-    description: str
-    items: tuple[int, ...] = ()  # an Enumeration's item values (1, 2, ... in the order declared)
-
-    @property
-    def access(self) -> str:
-        """The fmi2Get/fmi2Set family of this variable: Real, Integer, Boolean or String."""
-        return ACCESS[self.type]
-
-    def start_value(self):
-        """The declared start value as a Python value of its type (None: none declared)."""
-        if self.start in (None, ""):
-            return "" if self.type == "String" and self.start == "" else None
-        if self.type == "Real":
-            return float(self.start)
-        if self.type == "Boolean":
-            return self.start in ("true", "1")
-        if self.type == "String":
-            return self.start
-        return int(self.start)
-
-
-def coerce(v: Variable, value, where: str = ""):
-    """`value` as the Python value FMI expects for variable `v` (float, int, bool or str);
-    a value of the wrong kind, outside int32 or not an item of an Enumeration raises
-    ValueError naming the variable, the value and what was expected."""
-    def bad(expected: str):
-        return ValueError(f"{where}{v.name} is {'an' if v.type[0] in 'IE' else 'a'} {v.type}: "
-                          f"value {value!r}, expected {expected}")
-    if v.type == "String":
-        if not isinstance(value, str):
-            raise bad("a string (str)")
-        if "\0" in value:
-            raise bad("a string without NUL characters")
-        return value
-    if v.type == "Boolean":
-        if isinstance(value, (bool, np.bool_)) or (isinstance(value, (int, np.integer)) and value in (0, 1)):
-            return bool(value)
-        if isinstance(value, (float, np.floating)) and value in (0.0, 1.0):
-            return bool(value)
-        raise bad("true or false (or 0 / 1)")
-    if v.type in ("Integer", "Enumeration"):
-        if isinstance(value, (bool, np.bool_)):
-            raise bad("a whole number, not a Boolean")
-        if isinstance(value, (float, np.floating)) and math.isfinite(value) and value == int(value):
-            value = int(value)
-        if not isinstance(value, (int, np.integer)):
-            raise bad("a whole number")
-        value = int(value)
-        if not _INT32[0] <= value <= _INT32[1]:
-            raise bad(f"a 32-bit integer in [{_INT32[0]}, {_INT32[1]}]")
-        if v.type == "Enumeration" and v.items and value not in v.items:
-            raise bad(f"one of its items {list(v.items)}")
-        return value
-    if isinstance(value, (bool, np.bool_, str)) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise bad("a number")
-    return float(value)
-
-
-@dataclass(frozen=True)
-class RawCalls:
-    """An FMU's raw ctypes entry points, for hot loops (the master's): fmpy's DLL functions
-    with their argtypes set, called with `component` first, each returning an fmi2Status
-    (an int; pass it to `FMU.check`).  For example
-    `calls.doStep(calls.component, t, h, no_set_prior)`."""
-
-    component: int  # the fmi2Component (fmi2Instantiate's result)
-    setReal: Callable[..., int]  # (component, vr[], nvr, const value[])
-    getReal: Callable[..., int]  # (component, vr[], nvr, value[] out)
-    doStep: Callable[..., int]  # (component, t, h, noSetFMUStatePriorToCurrentPoint)
-    setRealInputDerivatives: Callable[..., int]  # (component, vr[], nvr, order[], value[])
 
 
 class RealBuffer:

@@ -49,7 +49,10 @@ from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from .fmu import FMI2_DISCARD, FMI2_STATUS, FMU, FMUError, claim_logger, coerce
+from .fmu import FMU
+from .fmu_errors import FMI2_DISCARD, FMI2_STATUS, FMUError
+from .fmu_log import claim_logger
+from .variables import coerce
 from .plan import (COMPATIBLE, GAUSS_SEIDEL, JACOBI, SCHEMES, Connection, DerivativePlan, FMUPlan,  # noqa: F401
                    Layout, MasterError, StringTable, TypedCalls, article, c_array, split_ref, StepFailed,
                    stepping_loop)

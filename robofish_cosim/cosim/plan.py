@@ -18,7 +18,8 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from .fmu import FMU, RawCalls
+from .fmu import FMU
+from .raw_calls import RawCalls
 
 #: which output type can feed which input type: the same type (an Enumeration only from
 #: one with the same items), or an exact widening into a Real or an Integer input

@@ -21,7 +21,8 @@ from typing import Mapping, Sequence
 
 from ..paths import fmu_path
 from ..task.paper import JOINTS
-from .fmu import FMU, check_role
+from .fmu import FMU
+from .model_description import check_role
 from .master import GAUSS_SEIDEL, Master
 
 

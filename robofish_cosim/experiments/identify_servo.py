@@ -536,7 +536,7 @@ def simulate_loop(t: np.ndarray, command: np.ndarray, rig: BenchRig, p: Mapping[
 
 def _servo_ranges() -> dict[str, tuple[float, float]]:
     """Servo.fmu's declared range of each per-joint parameter (of servo 1) and derate_start."""
-    from ..cosim.fmu import read_fmu
+    from ..cosim.model_description import read_fmu
     from ..paths import fmu_path
     md = read_fmu(fmu_path("Servo"), test_members=False)
     out = {}
@@ -549,7 +549,7 @@ def _servo_ranges() -> dict[str, tuple[float, float]]:
 
 def _servo_start(name: str) -> float:
     """Servo.fmu's start value of a parameter (its default)."""
-    from ..cosim.fmu import read_fmu
+    from ..cosim.model_description import read_fmu
     from ..paths import fmu_path
     md = read_fmu(fmu_path("Servo"), test_members=False)
     return float(next(v.start for v in md.modelVariables if v.name == name))

@@ -39,7 +39,8 @@ from typing import Any
 
 import numpy as np
 
-from ..cosim.fmu import FMUError, read_fmu
+from ..cosim.fmu_errors import FMUError
+from ..cosim.model_description import read_fmu
 from ..scenario import Scenario, ScenarioError, parse_scenario
 from ..scenario.checks import Checker
 from ..scenario.loader import load_scenario, read_toml

@@ -15,7 +15,8 @@ from typing import TYPE_CHECKING, Any, Mapping
 import numpy as np
 from lxml import etree
 
-from ..cosim.fmu import FMUError, read_fmu
+from ..cosim.fmu_errors import FMUError
+from ..cosim.model_description import read_fmu
 from ..task.command import cpg_inputs
 from .disturbances import ActuatorFault, Current
 if TYPE_CHECKING:

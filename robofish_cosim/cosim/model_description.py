@@ -1,0 +1,89 @@
+"""Checking an FMU file and reading its model description (`read_fmu`), and which model it is
+(`check_role`).
+
+A broken FMU file (not a zip, truncated, damaged, beyond the archive's budget, no valid
+modelDescription.xml, not FMI 2.0 co-simulation, no binary for this platform) raises
+FMUError naming the file and what is wrong.
+"""
+from __future__ import annotations
+
+import zipfile
+import zlib
+from pathlib import Path
+
+import fmpy
+from fmpy import read_model_description, sharedLibraryExtension, supported_platforms
+
+from .fmu_archive import archive_problem
+from .fmu_errors import FMUError
+
+
+def _zip_problem(path: Path, test_members: bool) -> str | None:
+    """What is wrong with `path` as a zip archive (None: nothing); `test_members` also
+    checks every member's CRC (reads the whole archive)."""
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as fh:
+            magic = fh.read(4)
+    except OSError as e:
+        return f"cannot be read ({e.strerror or e})"
+    if size == 0:
+        return "empty file (0 bytes): an FMU is a zip archive"
+    if magic[:2] != b"PK":
+        return f"not a zip archive (it starts with {magic!r}; an FMU is a zip archive)"
+    try:
+        with zipfile.ZipFile(path) as z:
+            unsafe = archive_problem(z)  # before a member is read: testzip inflates them all
+            bad = z.testzip() if test_members and unsafe is None else None
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, NotImplementedError) as e:
+        return f"truncated or damaged zip archive ({size} bytes: {e})"
+    if unsafe is not None:
+        return unsafe
+    if bad is not None:
+        return f"damaged zip archive: member {bad} fails its CRC check"
+    return None
+
+
+def read_fmu(path: str | Path, test_members: bool = True):
+    """The model description (fmpy's `read_model_description`) of the FMI 2.0
+    co-simulation FMU file `path`, checked first: a readable zip archive (every member's
+    CRC too, unless `test_members` is false), a valid modelDescription.xml,
+    co-simulation, a binary for this platform.  Anything else raises FMUError naming the
+    file and what is wrong; a missing file FileNotFoundError."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"FMU not found: {path} (build it with `robofish build`)")
+    if not path.is_file():
+        raise FMUError(f"{path}: not an FMU file (a directory)")
+    problem = _zip_problem(path, test_members)
+    if problem:
+        raise FMUError(f"{path}: {problem}")
+    try:
+        md = read_model_description(str(path))
+    except KeyError:
+        raise FMUError(f"{path}: a zip archive without modelDescription.xml (not an FMU)") from None
+    except Exception as e:  # lxml syntax errors, fmpy's ValidationError, unsupported versions
+        detail = " ".join(str(e).split())
+        raise FMUError(f"{path}: modelDescription.xml is not a valid FMI model description "
+                       f"({type(e).__name__}: {detail[:300]})") from None
+    if md.fmiVersion != "2.0":
+        raise FMUError(f"{path}: an FMI {md.fmiVersion} FMU: expected FMI 2.0")
+    if md.coSimulation is None:
+        raise FMUError(f"{path}: not a co-simulation FMU (modelName '{md.modelName}' has no <CoSimulation>)")
+    binary = f"binaries/{fmpy.platform}/{md.coSimulation.modelIdentifier}{sharedLibraryExtension}"
+    with zipfile.ZipFile(path) as z:
+        names = set(z.namelist())
+    if binary not in names:
+        has = ", ".join(supported_platforms(str(path))) or "nothing"
+        raise FMUError(f"{path}: no binary for this platform ({fmpy.platform}): expected {binary}; "
+                       f"the FMU has: {has} (rebuild it here, e.g. `robofish build`)")
+    return md
+
+
+def check_role(md, expected: str, path: Path, what: str) -> None:
+    """Raise FMUError if the FMU described by `md` is not the model `expected` (by
+    modelName or modelIdentifier): `what` names the argument or key it was given as."""
+    mid = md.coSimulation.modelIdentifier if md.coSimulation is not None else None
+    if expected not in (md.modelName, mid):
+        raise FMUError(f"{what} = {path}: expected the {expected} FMU (modelName '{expected}'), "
+                       f"got modelName '{md.modelName}' (modelIdentifier '{mid}')")
