@@ -35,8 +35,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from robofish_cosim.cosim.master import JACOBI, Master  # noqa: E402
-from robofish_cosim.cosim.plan import StepFailed  # noqa: E402
+from robofish_cosim.cosim.master import Master  # noqa: E402
+from robofish_cosim.cosim.plan import JACOBI, StepFailed  # noqa: E402
 from robofish_cosim.paths import fmu_path  # noqa: E402
 from robofish_cosim.cosim.fish import PikeSystem  # noqa: E402
 from robofish_cosim.cosim.system import JOINT_SIGNALS, NCPG_OUTPUTS, PIKE_OUTPUTS  # noqa: E402

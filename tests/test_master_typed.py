@@ -9,7 +9,8 @@ import pytest
 
 from robofish_cosim.cosim.fmu import FMU
 from robofish_cosim.cosim.fmu_errors import FMUError, StepDiscarded
-from robofish_cosim.cosim.master import JACOBI, Master, MasterError
+from robofish_cosim.cosim.master import Master, MasterError
+from robofish_cosim.cosim.plan import JACOBI
 from testfmus import typed_fmu
 
 OUTPUTS = ["r_sum", "r_echo", "count", "i_echo", "odd", "b_echo", "e_echo", "s_echo"]

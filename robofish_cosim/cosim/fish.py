@@ -33,7 +33,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .master import GAUSS_SEIDEL, Snapshot
+from .master import GAUSS_SEIDEL
+from .snapshot import Snapshot
 from .system import CPG_INPUTS, CURRENT_INPUTS, PIKE_NCPG, SystemDescription
 from ..task.command import CPGCommand, cpg_inputs
 from ..task.metrics import DEFAULT_IMU_DISTANCE, SwimInputs, swim_metrics

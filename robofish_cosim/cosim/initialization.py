@@ -1,0 +1,73 @@
+"""Initializing a master's system at its start time (`Initialization`, a base of `Master`):
+external start values, the FMUs initialized in connection order, the outputs at t0.
+"""
+from __future__ import annotations
+
+from .plan import split_ref
+
+
+class Initialization:
+    """Initializing and resetting a `Master` (its FMUs, `parameters`, `layout`, `signals`,
+    `plans` and counters)."""
+
+    def initialize(self, connect_initial_values: bool = True) -> None:
+        """Set parameters, external start values, initialize each FMU, read the outputs at t0.
+
+        FMUs are initialized in connection order (sources first), so that an FMU's
+        connected inputs hold its sources' outputs at t0 before it leaves initialization
+        mode.  `connect_initial_values=False` reproduces fmpy's `simulate_ssp`, whose
+        connectors are all 0.0 before the first step: the FMUs start from their start
+        values and the first step sees 0.0 on every connected input.
+        """
+        lo = self.layout
+        index = lo.signal_index
+        for i, (name, f) in enumerate(zip(self.names, self.fmus)):  # externals take the FMU's start values
+            for v in lo.external_names[i] + lo.typed_external[i]:
+                start = f.variables[v].start_value()
+                self.signals[index[f"{name}.{v}"]] = 0.0 if start is None else self._encode(f"{name}.{v}", start)
+            for k, val in self.parameters[name].items():
+                if f"{name}.{k}" in index and (k in lo.external_names[i] or k in lo.typed_external[i]):
+                    self.signals[index[f"{name}.{k}"]] = self._encode(f"{name}.{k}", val)
+        done: set[int] = set()
+        pending = list(range(len(self.fmus)))
+        while pending:
+            ready = [i for i in pending
+                     if all(s in done or s == i for s, _, _ in lo.connected_inputs[i])] or pending[:1]
+            i = ready[0]
+            pending.remove(i)
+            f, name, p = self.fmus[i], self.names[i], self.plans[i]
+            values = dict(self.parameters[name])
+            if connect_initial_values:
+                for s, sv, tv in lo.connected_inputs[i]:
+                    if s in done:
+                        values[tv] = float(self.signals[index[f"{self.names[s]}.{sv}"]])
+                typed_src = {pos: tv for tv, pos in lo.typed_inputs[i] if tv not in lo.typed_external[i]}
+                for ref, pos in index.items():
+                    if pos in typed_src and self._pos[split_ref(ref)[0]] in done:
+                        values[typed_src[pos]] = self.decode(ref, self.signals[pos])
+            f.initialize(self.start_time, values)
+            f.check(p.calls.getReal(p.calls.component, p.out_vr, p.n_out, p.out_ptr), "fmi2GetReal")
+            for tc in p.typed_out:
+                f.check(tc.get(p.calls.component, self.signals), f"fmi2Get{tc.access}({', '.join(tc.names)})")
+            done.add(i)
+        if not connect_initial_values:
+            for c in self.connections:
+                self.signals[index[c.source]] = 0.0
+        for p in self.plans:
+            p.gather_buf[:] = 0.0
+            if p.der is not None:
+                p.der.values[:] = 0.0
+        self.step_index = 0
+        self._origin = (self.start_time, 0)
+        self._stepped_with = None
+        self._dirty[:] = [True] * len(self.fmus)
+        self._der_active[:] = [False] * len(self.fmus)
+        self._inconsistent = ""
+        self.end = None
+        self.initialized = True
+
+    def reset(self, connect_initial_values: bool = True) -> None:
+        """fmi2Reset every FMU and initialize again with `parameters` (no re-instantiation)."""
+        for f in self.fmus:
+            f.reset()
+        self.initialize(connect_initial_values)
