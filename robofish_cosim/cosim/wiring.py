@@ -33,7 +33,7 @@ def _items_text(v) -> str:
 class Wiring:
     """The set-up part of `Master`: checks its FMUs' steps and connections, lays out
     `signals` and plans each FMU's calls (from the master's `names`, `fmus`, `_pos`,
-    `input_derivatives`, `signals` and `strings`)."""
+    `parameters`, `input_derivatives`, `signals` and `strings`)."""
 
     def _check_step(self) -> None:
         """An FMU's internal step `dt` must be positive; the communication step need not be a
