@@ -1,8 +1,8 @@
 """What the master prepares once and runs every step: the layout of all values in one
 array (`Layout`), each FMU's calls with their value references and pointers (`FMUPlan`,
 `DerivativePlan`, `TypedCalls`), and the stepping loop over the plans (`stepping_loop`).
-The master (master.py) builds them from the FMUs and connections and owns time, hooks and
-snapshots.
+The master builds them from the FMUs and connections (wiring.py) and owns time, hooks and
+snapshots (master.py).
 
 Every value lives in the float64 array `signals`, whatever its FMI type: Integer,
 Enumeration and Boolean values exactly (int32 and 0/1 are exact doubles), a String as its
