@@ -35,7 +35,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 
-from robofish_cosim.cosim.fmu import FMU, FMUError
+from robofish_cosim.cosim.fmu import FMU
+from robofish_cosim.cosim.fmu_errors import FMUError
 from robofish_cosim.cosim.servo_system import PIKE_TORQUE_DRIVEN, SERVO_PRESETS, servo_parameters
 from robofish_cosim.paths import fmu_path
 
