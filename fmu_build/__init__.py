@@ -2,6 +2,7 @@
 
 One module per job:
 
+- `errors`: `BuildError`, the one error type of every stage
 - `sources`: where the model sources are, what an FMU is built from, its GUID
 - `schema`: ``model.toml`` read and checked into a `Model` of scalar variables
 - `header`: the generated ``variables.h``
@@ -15,7 +16,8 @@ One module per job:
 - `build`: one model or all of them, and the command line (``build_fmus.py``)
 """
 from .build import build_all, build_model, main
-from .schema import BuildError, Model, Scalar, load_model
+from .errors import BuildError
+from .schema import Model, Scalar, load_model
 from .sources import DEFAULT_OUT, SRC, model_folders
 
 __all__ = ["BuildError", "DEFAULT_OUT", "Model", "SRC", "Scalar", "build_all", "build_model", "load_model",

@@ -29,7 +29,8 @@ from .documentation import documentation
 from .header import variables_header
 from .model_xml import model_description
 from .pack import pack
-from .schema import BuildError, load_model
+from .errors import BuildError
+from .schema import load_model
 from .sources import DEFAULT_OUT, ROOT, SRC, archive_sources, model_folders, source_date
 from .validate import check_win64_binary, validate_archive
 

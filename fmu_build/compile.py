@@ -31,7 +31,8 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from .schema import BuildError, Model
+from .errors import BuildError
+from .schema import Model
 from .sources import COMMON
 
 CFLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-fvisibility=hidden"]

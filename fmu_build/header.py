@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import re
 
-from .schema import CAUSALITIES, TYPES, VARIABILITIES, BuildError, Model
+from .errors import BuildError
+from .schema import CAUSALITIES, TYPES, VARIABILITIES, Model
 
 
 def _c_double(x: float | None, default: str) -> str:

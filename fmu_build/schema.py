@@ -17,6 +17,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .errors import BuildError
 from .sources import source_guid
 
 # Units used by the models, as SI base-unit exponents.  "1" is dimensionless.
@@ -54,10 +55,6 @@ VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
 TYPES = ("Real", "Integer", "Boolean")
 VARIABLE_KEYS = {"name", "size", "type", "causality", "variability", "initial", "start",
                  "unit", "min", "max", "description"}
-
-
-class BuildError(Exception):
-    """A build problem, with the file and what was wrong."""
 
 
 @dataclass

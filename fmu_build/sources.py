@@ -12,6 +12,8 @@ import uuid
 from datetime import datetime, timezone
 from pathlib import Path
 
+from .errors import BuildError
+
 PACKAGE = Path(__file__).resolve().parent
 ROOT = PACKAGE.parent
 SRC = ROOT / "fmu_src"
@@ -44,7 +46,6 @@ def source_date(folder: Path) -> datetime:
     """When the FMU's sources were last changed, for ``generationDateAndTime``:
     ``$SOURCE_DATE_EPOCH`` where set, else the newest modification time of the files it
     is built from, so that a rebuild of the same files writes the same description."""
-    from .schema import BuildError   # schema imports this module
     env = os.environ.get(ENV_SOURCE_DATE, "").strip()
     if env:
         if not env.isdigit():

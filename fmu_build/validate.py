@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .pe import IMAGE_FILE_MACHINE_AMD64, PEError, read_pe
-from .schema import BuildError
+from .errors import BuildError
 
 #: The FMI 2.0 functions a co-simulation FMU provides: the common ones (FMI 2.0.x
 #: section 2.1) and those for co-simulation (section 4.2), as fmi2Functions.h names them.
