@@ -133,7 +133,8 @@ def test_every_parameter_at_either_end_of_its_range_initializes_or_the_loader_na
     [[constraint]], in modelDescription.xml), or the FMU initializes with what the loader
     hands it.  Never a scenario that loads and then fails at initialization."""
     from robofish_cosim.scenario import parse_scenario
-    from robofish_cosim.scenario.checks import FMUModel, ScenarioError
+    from robofish_cosim.scenario.checks import ScenarioError
+    from robofish_cosim.scenario.fmu_checks import FMUModel
     from robofish_cosim.paths import fmu_path
     declared = [c.expression for c in FMUModel(fmu_path(model), _md(model)).constraints]
     key = SCENARIO_KEY[model]

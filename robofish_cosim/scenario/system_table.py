@@ -33,7 +33,8 @@ from typing import Any
 from ..cosim.plan import COMPATIBLE
 from ..cosim.servo_system import SERVO_SYSTEM
 from ..cosim.system import PIKE_NCPG, FMUSpec, SystemDescription
-from .checks import Checker, FMUModel
+from .checks import Checker
+from .fmu_checks import FMUModel
 from .schema import FMU_MODELS
 
 SYSTEM_KEYS = {"base": "'pike_ncpg' | 'none'", "fmu": "array of tables", "connection": "array of tables",
