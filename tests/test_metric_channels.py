@@ -15,7 +15,8 @@ from robofish_cosim.cosim.body import BodyGeometry
 from robofish_cosim.cosim.fish import PikeSystem, swim_inputs, tail_tip
 from robofish_cosim.io.metric_channels import PERIOD_TOPIC, POINT_TOPIC, MetricChannels
 from robofish_cosim.io.trace import TraceWriter, read_trace
-from robofish_cosim.task.metrics import PER_PERIOD_KEYS, SwimInputs, swim_metrics, swim_metrics_per_period
+from robofish_cosim.task.metrics import SwimInputs, swim_metrics
+from robofish_cosim.task.period_metrics import PER_PERIOD_KEYS, swim_metrics_per_period
 
 H = 0.01
 

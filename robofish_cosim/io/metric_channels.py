@@ -30,7 +30,8 @@ import numpy as np
 
 from ..cosim.body import BodyGeometry
 from ..cosim.fish import swim_input_signals, swim_inputs
-from ..task.metrics import SwimInputs, point_lateral_velocity, swim_metrics, swim_metrics_per_period
+from ..task.metrics import SwimInputs, point_lateral_velocity, swim_metrics
+from ..task.period_metrics import swim_metrics_per_period
 from .trace import Column, TraceWriter
 
 POINT_TOPIC, POINT_SCHEMA = "/metrics/point", "robofish/msg/MetricPoint"

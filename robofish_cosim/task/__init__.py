@@ -1,2 +1,3 @@
 """The paper's task, without FMUs (numpy only): constants (`paper`), objective (`objective`),
-CPG command and its FMU inputs (`command`), swimming metrics (`metrics`)."""
+CPG command and its FMU inputs (`command`), swimming metrics (`metrics`), every period's
+metrics at once (`period_metrics`)."""
