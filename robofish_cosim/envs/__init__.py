@@ -6,6 +6,10 @@
 | `RoboFish/PikeNCPG-paper-v0` | "paper" (the paper reproduction) | "paper", "paper" (eq. 14) |
 | `RoboFish/PikeNCPG-v1` | alias of `RoboFish/PikeNCPG-bounded-v0` | |
 | `RoboFish/PikeNCPG-v0` | alias of `RoboFish/PikeNCPG-paper-v0` | |
+
+The env is `pike_ncpg.PikeNCPGEnv` (its docstring: spaces, reward, reset, arguments); its parts:
+the co-simulation it swims (`cosimulation`), its rewards and best record (`scoring`), its
+`render()` (`rendering`, drawing with `frame`).
 """
 from .pike_ncpg import PROTOCOLS, PikeNCPGEnv
 from ..task.objective import REWARDS, action_meaning, apply_action, feasible, observation_of, reward_of, step_reward

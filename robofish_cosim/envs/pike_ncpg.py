@@ -8,13 +8,14 @@ import numpy as np
 from gymnasium import spaces
 
 from ..cosim.configurations import PAPER
-from ..task.metrics import DEFAULT_IMU_DISTANCE, thermal_equilibrium
 from ..task.objective import (DEFAULT_NEGATIVE_SPEED_PENALTY, DEFAULT_POWER_WEIGHT, DEFAULT_SATURATION_LIMIT,
                               DEFAULT_SATURATION_WEIGHT, DEFAULT_STEP_DEG, DEFAULT_THERMAL_WEIGHT,
                               DEFAULT_YAW_WEIGHT, N_ACTIONS, OBS_HIGH, OBS_LOW, THERMAL_OBS_HIGH, action_meaning,
-                              apply_action, check_reward_name, feasible, named_reward, observation_of,
-                              sustained_penalty)
+                              apply_action, check_reward_name, feasible)
 from ..task.paper import JOINTS, PAPER_AMPLITUDES_DEG, PAPER_FREQUENCY_HZ, PAPER_PHASE_LAGS_DEG
+from .cosimulation import EnvCoSimulation, servo_scenario
+from .rendering import EnvRendering
+from .scoring import EnvScoring
 
 DEFAULT_SETTLE_PERIODS = 2.0
 DEFAULT_MEASURE_PERIODS = 1.0
@@ -25,7 +26,7 @@ RESET_OPTIONS = {"to": "'best' or 'initial'", "rest_seconds": "seconds of rest b
 PROTOCOLS = ("robot", "paper")
 
 
-class PikeNCPGEnv(gym.Env):
+class PikeNCPGEnv(EnvScoring, EnvCoSimulation, EnvRendering, gym.Env):
     """The robotic pike (Pike.fmu) driven by its N-CPG (NCPG.fmu), co-simulated; the agent
     tunes the CPG's amplitudes and phase lags once per swimming period (paper section 4).
 
@@ -236,7 +237,7 @@ class PikeNCPGEnv(gym.Env):
             servo = servo if isinstance(servo, str) else dict(servo)
         self.configuration = configuration or PAPER
         if scenario is None and (servo is not None or self.configuration != PAPER):
-            _servo_scenario(servo, self.configuration)  # a bad value fails here, not at the first reset
+            servo_scenario(servo, self.configuration)  # a bad value fails here, not at the first reset
         self.servo = servo
         if observe_thermal and scenario is None and servo is None and self.configuration == PAPER:
             raise ValueError("observe_thermal = True in the paper's kinematic system: expected servos in the loop "
@@ -296,8 +297,6 @@ class PikeNCPGEnv(gym.Env):
         self._swim_time = 0.0          # simulated s swum since the experiment began (warm-up included)
         self._rest_time = 0.0          # simulated s rested since then
 
-    # ------------------------------------------------------------------ defaults
-
     @property
     def model_configuration(self) -> str:
         """The named model configuration of this env's system: its scenario's, else `configuration`."""
@@ -317,134 +316,11 @@ class PikeNCPGEnv(gym.Env):
         "sustained" for every other configuration."""
         return self._reward or ("paper" if self.model_configuration == PAPER else "sustained")
 
-    # ------------------------------------------------------------------ co-simulation
-
-    def system_scenario(self):
-        """The `Scenario` this env's system comes from: its scenario (loaded once from a
-        file), or one that is only its `servo`; None for the paper's system."""
-        sc = self.scenario
-        if sc is not None and not hasattr(sc, "disturbances"):
-            from ..scenario import load_scenario
-            sc = self.scenario = load_scenario(sc)
-        if sc is None and (self.servo is not None or self.configuration != PAPER):
-            sc = _servo_scenario(self.servo, self.configuration)
-        return sc
-
-    def _build(self):
-        from ..cosim.fish import PikeSystem
-        from ..task.command import CPGCommand
-        sc = self.system_scenario()
-        kwargs: dict[str, Any] = sc.system_arguments() if sc is not None else {}
-        if self.comm_step is not None:
-            kwargs["comm_step"] = self.comm_step
-        kwargs["cpg"] = CPGCommand(self.initial_amplitudes, self.initial_phase_lags, self.frequency)
-        system = PikeSystem(pike_parameters=self.pike_parameters, ncpg_parameters=self.ncpg_parameters, **kwargs)
-        try:
-            from ..cosim.body import BodyGeometry
-            half = 0.5 * BodyGeometry.of_system(system).head_length
-            if abs(self.metric_imu_distance) > half:
-                raise ValueError(f"imu_distance = {self.metric_imu_distance!r}: expected a point within the head, "
-                                 f"|d| <= {half:g} m (half the head's length)")  # a warm-up that fails (an FMU refusing a value) frees the co-simulation at once
-            if sc is not None and sc.disturbances:
-                sc.disturbances.attach(system)
-            self._servo_constants = servo_constants(system)
-            if self.observe_thermal and self._servo_constants is None:
-                raise ValueError("observe_thermal = True: expected servos in the loop, the scenario's system has none")
-            if self.protocol == "paper" and self.rest_seconds > 0:
-                raise ValueError(f"rest_seconds = {self.rest_seconds!r} with protocol 'paper': a rest needs the "
-                                 "'robot' protocol")
-            self._swim_time = self._rest_time = 0.0
-            self._system = system
-            self._swim(self.warmup_periods, record=False)
-            obs, metrics = self._measure()
-            self._initial = (system.snapshot(), obs, metrics, self._swim_time)
-        except BaseException:
-            self._system = None
-            system.close()
-            raise
-
-    def _swim(self, periods: float, record: bool = True):
-        """`run_periods` of the system, counted as swimming time."""
-        t0 = self._system.time
-        out = self._system.run_periods(periods, record=record)
-        self._swim_time += self._system.time - t0
-        return out
-
-    def _thermal_loads(self) -> list[float] | None:
-        if self._servo_constants is None:
-            return None
-        m = self._system.master
-        return [float(m.value(f"servo.thermal_load[{i}]")) for i in range(1, JOINTS + 1)]
-
-    def _rest(self, seconds: float) -> dict[str, Any] | None:
-        """The robot rests: amplitudes 0 (the servos hold the joints straight, the windings
-        cool at the model's rate), the lags kept; then the CPG parameters come back.
-        Returns info's `rest`: its seconds and the thermal loads before and after."""
-        if seconds <= 0:
-            return None
-        s = self._system
-        t0, before = s.time, self._thermal_loads()
-        s.set_cpg(amplitudes_deg=[0.0] * JOINTS)
-        s.run(seconds, record=False)
-        self._rest_time += s.time - t0
-        s.set_cpg(amplitudes_deg=self.amplitudes, phase_lags_deg=self.phase_lags)
-        return {"seconds": s.time - t0, "thermal_load_before": before, "thermal_load_after": self._thermal_loads()}
-
-    def _measure(self) -> tuple[np.ndarray, dict[str, float]]:
-        """Settle, measure, return the observation and the period's figures."""
-        s = self._system
-        if self.settle_periods > 0:
-            self._swim(self.settle_periods, record=False)
-        m = s.master
-        t0, before = m.time, m.signals.copy()
-        swim = self._swim(self.measure_periods)
-        self._last_swim = swim
-        mean_u, v_range = float(np.mean(swim.u)), float(np.ptp(swim.v))
-        t, rows = np.concatenate([[t0], swim.t]), np.vstack([before, swim.rows])
-        metrics = {"mean_u": mean_u, "v_range": v_range, **self._swim_metrics(t, rows)}
-        load = None
-        if self._servo_constants is not None:
-            index = m.signal_index
-            loads = rows[:, [index[f"servo.thermal_load[{i}]"] for i in range(1, JOINTS + 1)]]
-            load = [float(x) for x in loads[-1]]
-            metrics["thermal_load"] = load
-            metrics["thermal_equilibrium"] = thermal_equilibrium(t, loads, self._servo_constants[0])
-        metrics["reward"] = self.window_reward(metrics)
-        return observation_of(self.amplitudes, self.phase_lags, mean_u, load if self.observe_thermal else None), metrics
-
-    def _swim_metrics(self, t: np.ndarray, rows: np.ndarray) -> dict[str, Any]:
-        """`task.metrics.swim_metrics` of the measured window (rows from its start)."""
-        out = self._system.window_metrics(t, rows, self.metric_imu_distance)
-        return {k: v for k, v in out.items() if k not in ("mean_forward_speed", "lateral_velocity_range",
-                                                          "mean_ground_velocity", "max_thermal_load")}
-
-    @property
-    def metric_imu_distance(self) -> float:
-        """The IMU's point of `lateral_velocity_range_imu`: `imu_distance`, else the scenario's."""
-        if self.imu_distance is not None:
-            return float(self.imu_distance)
-        return float(getattr(self.scenario, "imu_distance", DEFAULT_IMU_DISTANCE))
-
-    def _record_best(self, metrics: dict[str, float], obs: np.ndarray) -> None:
-        if self.best_params is not None and metrics["reward"] <= self.best_params["reward"]:
-            return
-        self.best_params = {"amplitudes_deg": self.amplitudes.tolist(), "phase_lags_deg": self.phase_lags.tolist(),
-                            "reward": metrics["reward"], "mean_u": metrics["mean_u"], "v_range": metrics["v_range"]}
-        if self._best_snapshot is not None:
-            self._best_snapshot.free()
-            self._best_snapshot = None
-        if self.protocol == "paper":  # the robot's reset restores parameters, never a state
-            self._best_snapshot = self._system.snapshot()
-        self._best_obs = obs.copy()
-        self._best_metrics = dict(metrics)
-
     def _info(self, metrics: dict[str, float], **extra) -> dict[str, Any]:
         return {"amplitudes_deg": self.amplitudes.tolist(), "phase_lags_deg": self.phase_lags.tolist(),
                 "best_params": dict(self.best_params) if self.best_params else None, **metrics,
                 "experiment_time": self._swim_time + self._rest_time, "swim_time": self._swim_time,
                 "rest_time": self._rest_time, **extra}
-
-    # ------------------------------------------------------------------ gymnasium API
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if options is not None and not isinstance(options, Mapping):
@@ -499,14 +375,6 @@ class PikeNCPGEnv(gym.Env):
         self._obs = obs.copy()
         return obs.copy(), self._info(metrics)
 
-    def _forget_best(self) -> None:
-        if self._best_snapshot is not None:
-            self._best_snapshot.free()
-        self._best_snapshot = None
-        self._best_obs = None
-        self._best_metrics: dict[str, Any] = {}
-        self.best_params = None
-
     def step(self, action):
         if self._system is None:
             raise RuntimeError("call reset() before step()")
@@ -527,145 +395,3 @@ class PikeNCPGEnv(gym.Env):
         self._obs = obs
         return obs, float(reward), bool(terminated), False, self._info(
             metrics, action=action_meaning(action), constraint_violated=violated)
-
-    def evaluate(self, amplitudes_deg: Sequence[float], phase_lags_deg: Sequence[float],
-                 settle_periods: float | None = None) -> tuple[float, dict[str, float]]:
-        """Reward of one parameter set, measured as a step measures it (the objective of
-        PSO, CMA-ES and TPE).  Protocol "paper": from the steady swim at the initial
-        parameters, the episode state kept (a snapshot restored before and after).
-        Protocol "robot": the robot swims on from where it is, heat included, and keeps
-        swimming the evaluated parameters (they become the env's)."""
-        if self._system is None:
-            self._build()
-        if not feasible(amplitudes_deg, phase_lags_deg):
-            raise ValueError(f"{list(amplitudes_deg)}, {list(phase_lags_deg)}: expected values in [0, 60] deg, "
-                             "amplitudes non-decreasing")
-        if self.protocol == "robot":
-            self._obs, metrics = self._swim_parameters(amplitudes_deg, phase_lags_deg, settle_periods)
-            return float(self.step_reward(metrics)[0]), metrics
-        keep = self._system.snapshot()
-        saved = self.amplitudes, self.phase_lags
-        try:
-            self._system.restore(self._initial[0])
-            _, metrics = self._swim_parameters(amplitudes_deg, phase_lags_deg, settle_periods)
-            reward, _ = self.step_reward(metrics)
-        finally:
-            self.amplitudes, self.phase_lags = saved
-            self._system.restore(keep)
-            keep.free()
-        return float(reward), metrics
-
-    def _swim_parameters(self, amplitudes_deg, phase_lags_deg, settle_periods: float | None):
-        """Swim these CPG parameters from the current state and measure them as a step does,
-        settling `settle_periods` (None: the env's): the observation and the window's metrics."""
-        self.amplitudes, self.phase_lags = np.array(amplitudes_deg, float), np.array(phase_lags_deg, float)
-        self._system.set_cpg(amplitudes_deg=self.amplitudes, phase_lags_deg=self.phase_lags)
-        old = self.settle_periods
-        if settle_periods is not None:
-            self.settle_periods = float(settle_periods)
-        try:
-            return self._measure()
-        finally:
-            self.settle_periods = old
-
-    def window_reward(self, metrics: Mapping[str, Any]) -> float:
-        """This env's reward (its `reward` name and weights) of a measured window's metrics
-        (keys of `info`: mean_u, v_range, net_speed, head_yaw_amplitude_deg, and
-        mean_electrical_power or mean_positive_power), before the negative-speed penalty."""
-        power = metrics.get("mean_electrical_power", metrics["mean_positive_power"])
-        penalty = 0.0
-        if self.reward == "sustained":
-            margin = self.thermal_margin
-            if margin is None:
-                margin = self._servo_constants[1] if self._servo_constants is not None else 0.0
-            penalty = sustained_penalty(metrics.get("thermal_equilibrium"), metrics.get("saturation_fraction"),
-                                        self.thermal_weight, margin, self.saturation_weight, self.saturation_limit)
-        return named_reward(self.reward, metrics["mean_u"], metrics["v_range"], metrics["net_speed"],
-                            float(np.radians(metrics["head_yaw_amplitude_deg"])), power, self.reward_a, self.reward_b,
-                            self.yaw_weight, self.power_weight, penalty)
-
-    def use_servo_constants(self, constants: tuple[list[float], float] | None) -> None:
-        """The servos' (thermal time constants, derate_start) of a system built outside this
-        env (a steady swim of its settings), for `window_reward`'s sustained reward."""
-        self._servo_constants = constants
-
-    def step_reward(self, metrics: Mapping[str, Any]) -> tuple[float, bool]:
-        """What a step pays for a measured window: (`window_reward`, False), or
-        (negative_speed_penalty, True) on a negative mean u (the episode ends)."""
-        if metrics["mean_u"] < 0:
-            return self.negative_speed_penalty, True
-        return float(self.window_reward(metrics)), False
-
-    def render(self):
-        """The frame of `render_mode` "rgb_array" (class docstring); None without a render mode."""
-        if self.render_mode is None:
-            return None
-        if self._system is None:
-            raise RuntimeError("call reset() before render()")
-        from ..cosim.body import BodyGeometry
-        from .frame import body_frame
-        m = self._system.master
-        if self._geometry is None:
-            self._geometry = BodyGeometry.of_system(self._system)
-        return body_frame(m.value("pike.x"), m.value("pike.y"), m.value("pike.psi"), self.drawn_joint_angles(),
-                          self._geometry, np.concatenate(self._path) if self._path else None, t=m.time)
-
-    def drawn_joint_angles(self) -> np.ndarray:
-        """The joint angles (rad) `render` draws: the pike's own (`pike.joint_angle`: with
-        servos the integrated joint state, which lags the command), or the N-CPG's command
-        for a pike that records none."""
-        m = self._system.master
-        ref = "pike.joint_angle" if "pike.joint_angle[1]" in m.signal_index else "ncpg.theta"
-        return np.array([m.value(f"{ref}[{i}]") for i in range(1, 5)])
-
-    @property
-    def system(self):
-        """The co-simulated PikeSystem (built on first reset)."""
-        return self._system
-
-    def close(self):
-        """Free the snapshots' FMU states and the co-simulation.  Twice is harmless; an
-        env never closed is cleaned up when it is collected or the interpreter exits."""
-        for snap in (self._initial[0] if self._initial else None, self._best_snapshot):
-            if snap is not None:
-                snap.free()
-        self._initial = None
-        self._best_snapshot = None
-        self._best_obs = None
-        self._best_metrics: dict[str, Any] = {}
-        self.best_params = None  # its snapshot is gone: a reset after close starts afresh
-        if self._system is not None:
-            self._system.close()
-            self._system = None
-        super().close()
-
-    def __getstate__(self):
-        state = self.__dict__.copy()
-        for k in ("_system", "_initial", "_best_snapshot", "_best_obs", "_obs", "_last_swim"):
-            state[k] = None
-        state["best_params"] = None
-        return state
-
-
-def servo_constants(system) -> tuple[list[float], float] | None:
-    """The servos' thermal time constants (s, per joint) and their drive's derate_start of
-    a built system, from its parameters or Servo.fmu's defaults; None without servos."""
-    master = system.master
-    if "servo" not in master.names:
-        return None
-    fmu = master.fmus[master.names.index("servo")]
-    given = system.parameters.get("servo", {})
-
-    def value(name: str) -> float:
-        return float(given.get(name, fmu.variables[name].start))
-    return [value(f"thermal_time_constant[{i}]") for i in range(1, JOINTS + 1)], value("derate_start")
-
-
-def _servo_scenario(servo, configuration: str = PAPER):
-    """A scenario that is only the env's `configuration` and `servo` (its system and
-    parameters), checked as a scenario file's keys are."""
-    from ..scenario import parse_scenario
-    doc = {"name": "env servo", "duration": 1.0, "configuration": configuration}
-    if servo is not None:
-        doc["servo"] = servo
-    return parse_scenario(doc, source="env servo")

@@ -120,7 +120,7 @@ def steady_window(amplitudes_deg, phase_lags_deg, env_kw: dict[str, Any] | None 
     more for a figure.  With servos the metrics also hold `thermal_load` (at the end) and
     `thermal_equilibrium` (task.metrics.thermal_equilibrium) per joint."""
     from ..cosim.fish import PikeSystem, Swim
-    from ..envs.pike_ncpg import servo_constants
+    from ..envs.cosimulation import servo_constants
     from ..task.command import CPGCommand
     from ..task.metrics import thermal_equilibrium
     from ..task.paper import JOINTS
