@@ -212,7 +212,7 @@ def test_the_env_renders_the_pikes_joints():
     from robofish_cosim.envs.frame import body_frame
     env = PikeNCPGEnv(servo="standard", render_mode="rgb_array", settle_periods=0.5, warmup_periods=0.5)
     try:
-        env.reset(seed=0)
+        obs, _ = env.reset(seed=0)
         m = env.system.master
         own = np.array([m.value(f"pike.joint_angle[{i}]") for i in range(1, 5)])
         command = np.array([m.value(f"ncpg.theta[{i}]") for i in range(1, 5)])
@@ -222,8 +222,8 @@ def test_the_env_renders_the_pikes_joints():
         path = np.concatenate(env._path) if env._path else None
         geometry = BodyGeometry.of_system(env.system)
         x, y, psi = (m.value(f"pike.{v}") for v in ("x", "y", "psi"))
-        assert np.array_equal(frame, body_frame(x, y, psi, own, geometry, path, t=m.time))
-        assert not np.array_equal(frame, body_frame(x, y, psi, command, geometry, path, t=m.time))
+        assert np.array_equal(frame, body_frame(x, y, psi, own, geometry, path, t=m.time, speed=float(obs[7])))
+        assert not np.array_equal(frame, body_frame(x, y, psi, command, geometry, path, t=m.time, speed=float(obs[7])))
     finally:
         env.close()
 

@@ -178,13 +178,21 @@ class PikeNCPGEnv(gym.Env):
 
     - `render_mode`: None or "rgb_array": `render()` returns a frame (`RENDER_SIZE`, uint8
       RGB) of a top view centred on the body: the body outline (head, links, fin) at the
-      current instant and the head's path over the measured periods since the reset.
+      current instant and the head's path over the measured periods since the reset, with
+      the simulated time, the observed mean forward speed u, the last step's reward and a
+      scale bar (envs/frame.py).  `metadata["render_fps"]` is the control rate, `frequency`
+      / (`settle_periods` + `measure_periods`) steps per simulated second (1/3 by default).
+
+    The whole guide, with an SB3 and a DQN example: docs/env.md.
 
     The co-simulation is built on the first reset inside the process that uses the env,
     so the env pickles (an FMU never does) and runs in vector envs.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
+    #: render_fps: env steps per simulated second, frequency / (settle_periods +
+    #: measure_periods), here of the defaults; `__init__` sets the instance's own.
+    metadata = {"render_modes": ["rgb_array"],
+                "render_fps": PAPER_FREQUENCY_HZ / (DEFAULT_SETTLE_PERIODS + DEFAULT_MEASURE_PERIODS)}
 
     def __init__(self, amplitude_step: float = DEFAULT_STEP_DEG, phase_step: float = DEFAULT_STEP_DEG,
                  settle_periods: float = DEFAULT_SETTLE_PERIODS, measure_periods: float = DEFAULT_MEASURE_PERIODS,
@@ -269,6 +277,9 @@ class PikeNCPGEnv(gym.Env):
         self.reset_to = reset_to
         self.warmup_periods = float(warmup_periods)
         self.frequency = float(frequency)
+        # a step swims settle + measure periods at the CPG frequency: a frame per step plays in simulated time
+        self.metadata = {**type(self).metadata,
+                         "render_fps": self.frequency / (self.settle_periods + self.measure_periods)}
         self.initial_amplitudes = tuple(float(a) for a in initial_amplitudes)
         self.initial_phase_lags = tuple(float(p) for p in initial_phase_lags)
         self.scenario = scenario
@@ -291,6 +302,7 @@ class PikeNCPGEnv(gym.Env):
         self.amplitudes = np.array(self.initial_amplitudes)
         self.phase_lags = np.array(self.initial_phase_lags)
         self._obs = None
+        self._last_reward = None       # the last step's reward, drawn on the frame (None since a reset)
         self._last_swim = None
         self._servo_constants = None   # (thermal time constants (s), derate_start) of the servos, None without
         self._swim_time = 0.0          # simulated s swum since the experiment began (warm-up included)
@@ -497,6 +509,7 @@ class PikeNCPGEnv(gym.Env):
         if self.best_params is None:
             self._record_best(metrics, obs)  # the initial parameters are the first best
         self._obs = obs.copy()
+        self._last_reward = None
         return obs.copy(), self._info(metrics)
 
     def _forget_best(self) -> None:
@@ -525,6 +538,7 @@ class PikeNCPGEnv(gym.Env):
         if not terminated:
             self._record_best(metrics, obs)
         self._obs = obs
+        self._last_reward = float(reward)
         return obs, float(reward), bool(terminated), False, self._info(
             metrics, action=action_meaning(action), constraint_violated=violated)
 
@@ -608,7 +622,8 @@ class PikeNCPGEnv(gym.Env):
         if self._geometry is None:
             self._geometry = BodyGeometry.of_system(self._system)
         return body_frame(m.value("pike.x"), m.value("pike.y"), m.value("pike.psi"), self.drawn_joint_angles(),
-                          self._geometry, np.concatenate(self._path) if self._path else None, t=m.time)
+                          self._geometry, np.concatenate(self._path) if self._path else None, t=m.time,
+                          speed=float(self._obs[7]), reward=self._last_reward)
 
     def drawn_joint_angles(self) -> np.ndarray:
         """The joint angles (rad) `render` draws: the pike's own (`pike.joint_angle`: with
