@@ -8,8 +8,8 @@ action it takes at the env's first observation.
 
 Budget: by default a smoke test of seconds (2 episodes of 3 steps, a 1-period warm-up,
 half a period of settling: the numbers mean nothing); `--full` is `robofish train`'s
-default run, `DQNConfig()` on the env's own settings (60 episodes x 30 actions, 3 simulated
-seconds each; count tens of minutes on 2 cores).
+default run, `DQNConfig()` on the env's own settings (60 episodes x 30 actions, each
+action 3 simulated seconds in about 0.07 s of wall time: a few minutes).
 """
 from __future__ import annotations
 

@@ -9,7 +9,7 @@ DIR/ppo_robofish.zip (`PPO.load` reads it) and prints the best parameters each e
 Budget: by default a smoke test of seconds (16 env steps, a 1-period warm-up, half a
 period of settling: the numbers are not meant to mean anything); `--full` trains on the
 env's own settings for 1800 steps, the paper's DQN budget (60 episodes x 30 actions):
-each step swims 3 simulated seconds, so count tens of minutes on 2 cores.
+each step swims 3 simulated seconds in about 0.07 s of wall time, so a few minutes.
 """
 from __future__ import annotations
 
