@@ -7,9 +7,9 @@ reads it), training.csv and best_params.json; then loads the agent back and prin
 action it takes at the env's first observation.
 
 Budget: by default a smoke test of seconds (2 episodes of 3 steps, a 1-period warm-up,
-half a period of settling: the numbers mean nothing); `--full` is `robofish train`'s
-default run, `DQNConfig()` on the env's own settings (60 episodes x 30 actions, each
-action 3 simulated seconds in about 0.07 s of wall time: a few minutes).
+half a period of settling: the numbers mean nothing); `--full` trains with `DQNConfig()`,
+the paper's budget, on the env's own settings (60 episodes x 30 actions, each action 3
+simulated seconds in about 0.07 s of wall time: a few minutes).
 """
 from __future__ import annotations
 
@@ -28,7 +28,8 @@ TINY_CONFIG = {"episodes": 2, "max_episode_steps": 3, "learning_starts": 2, "bat
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("out/dqn_example"), help="folder of agent.pt and its logs")
-    parser.add_argument("--full", action="store_true", help="robofish train's default run (DQNConfig())")
+    parser.add_argument("--full", action="store_true",
+                        help="DQNConfig(), the paper's 60 episodes x 30 actions, on the env's own settings")
     parser.add_argument("--env-id", default=ENV_ID_DEFAULT, help=f"a registered id (default {ENV_ID_DEFAULT})")
     args = parser.parse_args(argv)
     env_kwargs = {} if args.full else TINY_ENV_KWARGS

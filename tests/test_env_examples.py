@@ -21,6 +21,7 @@ def _run(script: str, out: Path, cwd: Path) -> str:
     return done.stdout
 
 
+@pytest.mark.slow  # three processes import torch and SB3: 30-60 s on the shared 2 cores
 @pytest.mark.skipif(importlib.util.find_spec("stable_baselines3") is None,
                     reason="stable-baselines3 is not installed (the `sb3` extra: pip install -e '.[sb3]')")
 def test_sb3_example_checks_the_env_and_trains_ppo_on_two_subprocess_envs(tmp_path):
