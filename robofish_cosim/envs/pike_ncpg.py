@@ -14,7 +14,7 @@ from ..task.objective import (DEFAULT_NEGATIVE_SPEED_PENALTY, DEFAULT_POWER_WEIG
                               apply_action, check_reward_name, feasible)
 from ..task.paper import JOINTS, PAPER_AMPLITUDES_DEG, PAPER_FREQUENCY_HZ, PAPER_PHASE_LAGS_DEG
 from .cosimulation import EnvCoSimulation, servo_scenario
-from .rendering import EnvRendering
+from .rendering import EnvRendering, control_rate
 from .scoring import EnvScoring
 
 DEFAULT_SETTLE_PERIODS = 2.0
@@ -178,14 +178,17 @@ class PikeNCPGEnv(EnvScoring, EnvCoSimulation, EnvRendering, gym.Env):
       scenario file instead.
 
     - `render_mode`: None or "rgb_array": `render()` returns a frame (`RENDER_SIZE`, uint8
-      RGB) of a top view centred on the body: the body outline (head, links, fin) at the
-      current instant and the head's path over the measured periods since the reset.
+      RGB), a top view centred on the body: the body outline at the current instant, the
+      head's path since the reset, the time, mean speed u, last reward and a scale bar
+      (envs/frame.py).  `metadata["render_fps"]`: the control rate (`control_rate`).
 
     The co-simulation is built on the first reset inside the process that uses the env,
-    so the env pickles (an FMU never does) and runs in vector envs.
+    so the env pickles (an FMU never does) and runs in vector envs.  The guide, with SB3
+    and DQN examples: docs/env.md.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
+    metadata = {"render_modes": ["rgb_array"],  # render_fps of the defaults; `__init__` sets the instance's
+                "render_fps": control_rate(PAPER_FREQUENCY_HZ, DEFAULT_SETTLE_PERIODS, DEFAULT_MEASURE_PERIODS)}
 
     def __init__(self, amplitude_step: float = DEFAULT_STEP_DEG, phase_step: float = DEFAULT_STEP_DEG,
                  settle_periods: float = DEFAULT_SETTLE_PERIODS, measure_periods: float = DEFAULT_MEASURE_PERIODS,
@@ -242,11 +245,7 @@ class PikeNCPGEnv(EnvScoring, EnvCoSimulation, EnvRendering, gym.Env):
         if observe_thermal and scenario is None and servo is None and self.configuration == PAPER:
             raise ValueError("observe_thermal = True in the paper's kinematic system: expected servos in the loop "
                              "(configuration 'bounded', a servo, or a scenario with one)")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode = {render_mode!r}: expected None or one of {self.metadata['render_modes']}")
-        self.render_mode = render_mode
-        self._path: list[np.ndarray] = []   # head positions for render(), measured periods since the reset
-        self._geometry = None
+        self._init_rendering(render_mode)
         if reset_to not in ("best", "initial"):
             raise ValueError(f"reset_to = {reset_to!r}: expected 'best' or 'initial'")
         if not feasible(initial_amplitudes, initial_phase_lags):
@@ -270,6 +269,8 @@ class PikeNCPGEnv(EnvScoring, EnvCoSimulation, EnvRendering, gym.Env):
         self.reset_to = reset_to
         self.warmup_periods = float(warmup_periods)
         self.frequency = float(frequency)
+        self.metadata = {**type(self).metadata,
+                         "render_fps": control_rate(self.frequency, self.settle_periods, self.measure_periods)}
         self.initial_amplitudes = tuple(float(a) for a in initial_amplitudes)
         self.initial_phase_lags = tuple(float(p) for p in initial_phase_lags)
         self.scenario = scenario
@@ -373,6 +374,7 @@ class PikeNCPGEnv(EnvScoring, EnvCoSimulation, EnvRendering, gym.Env):
         if self.best_params is None:
             self._record_best(metrics, obs)  # the initial parameters are the first best
         self._obs = obs.copy()
+        self._last_reward = None
         return obs.copy(), self._info(metrics)
 
     def step(self, action):
@@ -393,5 +395,6 @@ class PikeNCPGEnv(EnvScoring, EnvCoSimulation, EnvRendering, gym.Env):
         if not terminated:
             self._record_best(metrics, obs)
         self._obs = obs
+        self._last_reward = float(reward)
         return obs, float(reward), bool(terminated), False, self._info(
             metrics, action=action_meaning(action), constraint_violated=violated)
