@@ -5,15 +5,17 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# each set-up step says what it does and, when done, how long it took (tools/step.sh)
+STEP := bash tools/step.sh
 
 .PHONY: demo test fmus venv clean win64-gcc wine win64-tools firmware-tools
 
 $(STAMP): pyproject.toml
-	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e '.[test,ray,tune,sb3]'
-	touch $(STAMP)
+	@test -x $(PY) || $(STEP) 'create $(VENV)' $(PYTHON) -m venv $(VENV)
+	@$(STEP) 'upgrade pip' $(PY) -m pip install -q --upgrade pip
+	@$(STEP) 'install torch 2.13.0 (the CPU build)' $(PY) -m pip install -q torch==2.13.0
+	@$(STEP) 'install the project with its test, ray, tune and sb3 extras' $(PY) -m pip install -q -e '.[test,ray,tune,sb3]'
+	@touch $(STAMP)
 
 venv: $(STAMP)
 
@@ -23,10 +25,10 @@ venv: $(STAMP)
 # ROBOFISH_WIN64=0 skips both the install and the win64 build.  wine (for
 # tests/test_win64.py, which runs the DLLs under it) only for `make test`.
 win64-gcc:
-	@if [ "$${ROBOFISH_WIN64:-}" != 0 ]; then bash tools/apt_ensure.sh 'x86_64-w64-mingw32-gcc=gcc-mingw-w64-x86-64'; fi
+	@if [ "$${ROBOFISH_WIN64:-}" != 0 ]; then $(STEP) 'MinGW-w64 for the win64 binaries' bash tools/apt_ensure.sh 'x86_64-w64-mingw32-gcc=gcc-mingw-w64-x86-64'; fi
 
 wine:
-	@if [ "$${ROBOFISH_WIN64:-}" != 0 ]; then bash tools/apt_ensure.sh 'wine64|wine|/usr/lib/wine/wine64=wine64'; fi
+	@if [ "$${ROBOFISH_WIN64:-}" != 0 ]; then $(STEP) 'wine for the win64 tests' bash tools/apt_ensure.sh 'wine64|wine|/usr/lib/wine/wine64=wine64'; fi
 
 win64-tools: win64-gcc wine
 
@@ -35,14 +37,14 @@ win64-tools: win64-gcc wine
 # Cortex-M4F (tests/test_firmware_arm.py; it skips, saying so, where they are missing).
 # ROBOFISH_FIRMWARE=0 skips the install.
 firmware-tools:
-	@if [ "$${ROBOFISH_FIRMWARE:-}" != 0 ]; then APT_TIMEOUT=$${APT_TIMEOUT:-480} APT_BUDGET=$${APT_BUDGET:-900} bash tools/apt_ensure.sh 'arm-none-eabi-gcc=gcc-arm-none-eabi' \
+	@if [ "$${ROBOFISH_FIRMWARE:-}" != 0 ]; then APT_TIMEOUT=$${APT_TIMEOUT:-480} APT_BUDGET=$${APT_BUDGET:-900} $(STEP) 'the Cortex-M cross compiler and QEMU' bash tools/apt_ensure.sh 'arm-none-eabi-gcc=gcc-arm-none-eabi' \
 		'/usr/lib/arm-none-eabi/newlib=libnewlib-arm-none-eabi' 'qemu-system-arm=qemu-system-arm'; fi
 
 # Locating an FMU never builds one: build here (into ROBOFISH_FMU_DIR if set, else fmus/);
 # the test session (tests/conftest.py) also rebuilds whatever is missing or stale.
 fmus: $(STAMP) win64-gcc
-	$(VENV)/bin/robofish build
-	$(VENV)/bin/robofish build --sanitize
+	@$(STEP) 'build the FMUs' $(VENV)/bin/robofish build
+	@$(STEP) 'build the FMUs under ASan + UBSan' $(VENV)/bin/robofish build --sanitize
 
 demo: fmus
 	$(VENV)/bin/robofish plot cpg --out out/demo
