@@ -2,7 +2,7 @@
 loads the run side.
 
 `fmu_build` (and its entry point `build_fmus.py`) imports nothing from `robofish_cosim`;
-in `robofish_cosim` only the verbs that build on request (`robofish build` in cli,
+in `robofish_cosim` only the verbs that build on request (`robofish build` in cli/model.py,
 `robofish calibrate --write`) import the build.  Checked twice: in fresh interpreters
 (what `sys.modules` holds after the import) and on the source (every import, at module
 level and inside functions, by test_layering's scan).
@@ -22,7 +22,7 @@ from test_layering import imported_modules, module_name, project_modules
 ROOT = Path(__file__).resolve().parent.parent
 BUILD = ("fmu_build", "build_fmus")
 RUN = ("robofish_cosim",)
-BUILDS_ON_REQUEST = {"robofish_cosim.cli", "robofish_cosim.experiments.optimisation.calibration"}
+BUILDS_ON_REQUEST = {"robofish_cosim.cli.model", "robofish_cosim.experiments.optimisation.calibration"}
 
 
 def _loaded_after(code: str) -> list[str]:
@@ -81,4 +81,4 @@ def test_only_the_building_verbs_import_the_build():
         if any(m.split(".")[0] in BUILD for _, m in imports):
             found[module] = path
     assert set(found) <= BUILDS_ON_REQUEST, f"the build imported by {sorted(set(found) - BUILDS_ON_REQUEST)}"
-    assert "robofish_cosim.cli" in found  # `robofish build` does build
+    assert "robofish_cosim.cli.model" in found  # `robofish build` does build

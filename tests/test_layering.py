@@ -8,7 +8,8 @@
     envs/         the Gymnasium env: task, cosim, scenario, paths
     agents/       DQN, PSO (generic, outside the package): task and the leaves
     experiments/, figures/   anything below them (and each other); never cli
-    cli           the `robofish` command: anything; nothing imports it
+    cli/          the `robofish` command, one package (its modules import each other): anything;
+                  nothing outside it imports it
 
 `paths` (where files are), `errors` (the input-error types) and `outputs` (atomic writes, the
 locked output folder) are leaves: they import nothing of the package but each other, and are
@@ -128,8 +129,21 @@ def test_the_scan_sees_every_module_and_function_level_imports():
 
 
 def test_nothing_imports_cli():
-    found = [v for p in project_modules() if p.name != "cli.py" for v in violations_in(p) if v.endswith("(cli)")]
+    found = [v for p in project_modules() if layer_of(module_name(p)) != "cli" for v in violations_in(p)
+             if v.endswith("(cli)")]
     assert not found
+
+
+def test_the_cli_package_is_the_top_layer():
+    """Every module of robofish_cosim/cli/ is in the layer cli: they import each other and anything
+    below; an import of any of them from outside is reported."""
+    cli_modules = {module_name(p) for p in project_modules() if layer_of(module_name(p)) == "cli"}
+    assert {"robofish_cosim.cli", "robofish_cosim.cli.model", "robofish_cosim.cli.runs"} <= cli_modules
+    assert all(m == "robofish_cosim.cli" or m.startswith("robofish_cosim.cli.") for m in cli_modules)
+    assert violations_in(ROOT / PACKAGE / "cli" / "fake.py", "from . import model\nfrom .lazy import _lazy\n"
+                         "from ..experiments.single_run import run\nimport fmu_build\n") == []
+    assert violations_in(ROOT / PACKAGE / "figures" / "fake.py", "from ..cli.arguments import _seed\n") == [
+        f"{PACKAGE}/figures/fake.py:1: figures imports robofish_cosim.cli.arguments (cli)"]
 
 
 def test_every_import_of_the_project_names_what_exists():

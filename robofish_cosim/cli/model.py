@@ -1,0 +1,62 @@
+"""The model's verbs: build (the FMUs), plot (paper figures), cpg (the CF fit), calibrate."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .lazy import _lazy
+
+
+def _build(args) -> int:
+    import fmu_build
+    argv = list(args.models) + (["--sanitize"] if args.sanitize else []) + ["--out", str(args.out)]
+    return fmu_build.main(argv)
+
+
+def _plot(args) -> int:
+    if args.what == "cpg":
+        from ..experiments.cpg_tools.paper_figures import write_cpg_figures
+        for p in write_cpg_figures(Path(args.out)):
+            print(f"wrote {p}")
+        return 0
+    if args.what == "swim":
+        from ..figures.swim import write_swim_figures
+        for p in write_swim_figures(Path(args.out)):
+            print(f"wrote {p}")
+        return 0
+    return 2
+
+
+def _cpg(args) -> int:
+    if args.action == "fit-cf":
+        from ..experiments.cpg_tools.cf_fit import main as fit_main
+        return fit_main(args)
+    return 2
+
+
+def add_parsers(sub) -> None:
+    """build, plot, cpg and calibrate, in `robofish --help`'s order."""
+    from ..paths import FMU_DIR
+
+    p = sub.add_parser("build", help="compile the FMUs into fmus/ (build_fmus.py)")
+    p.add_argument("models", nargs="*", help="model names (default: all)")
+    p.add_argument("--sanitize", action="store_true", help="ASan + UBSan build into fmus/sanitize/")
+    p.add_argument("--out", type=Path, default=FMU_DIR)
+    p.set_defaults(func=_build)
+
+    p = sub.add_parser("plot", help="write figures: cpg (paper Fig. 3-5), swim (trajectory, speeds)")
+    p.add_argument("what", choices=["cpg", "swim"])
+    p.add_argument("--out", default="out/figures", help="output folder")
+    p.set_defaults(func=_plot)
+
+    p = sub.add_parser("cpg", help="N-CPG tools: fit-cf fits the constraint function CF(omega) of eq. 9")
+    p.add_argument("action", choices=["fit-cf"])
+    p.add_argument("--out", default=None, help="folder for the fit's figure")
+    p.set_defaults(func=_cpg)
+
+    p = sub.add_parser("calibrate", help="fit the pike's ct and fin_cd90 to the paper's 0.30 m/s and 0.24 m/s")
+    p.add_argument("--write", action="store_true", help="make the fitted values the Pike FMU's defaults and rebuild it "
+                   "(configuration paper only)")
+    p.add_argument("--configuration", default="paper", choices=["paper", "bounded"],
+                   help="paper: kinematic joints, wide bounds (default); bounded: standard servo, unsteady fin, "
+                        "literature bounds (cosim/configurations.py)")
+    p.set_defaults(func=_lazy("experiments.optimisation.calibration", "main"))
