@@ -12,11 +12,13 @@ One module per job:
 - `pack`: the ``.fmu`` zip archive
 - `pe`: the export and import tables of a Windows DLL
 - `validate`: ``fmpy.validate_fmu`` on the archive; the win64 DLL's exports and imports
-- `build`: one model or all of them, and the command line (``build_fmus.py``)
+- `build`: one model or all of them (those of ``fmu_src/``, or of a user's ``--model-dir``),
+  and the command line (``build_fmus.py``)
+- `scaffold`: a new model folder from ``template/`` (``robofish new-fmu NAME``)
 """
-from .build import build_all, build_model, main
+from .build import build_all, build_model, build_model_dir, main, model_dir_folders
 from .schema import BuildError, Model, Scalar, load_model
 from .sources import DEFAULT_OUT, SRC, model_folders
 
-__all__ = ["BuildError", "DEFAULT_OUT", "Model", "SRC", "Scalar", "build_all", "build_model", "load_model",
-           "main", "model_folders"]
+__all__ = ["BuildError", "DEFAULT_OUT", "Model", "SRC", "Scalar", "build_all", "build_model", "build_model_dir",
+           "load_model", "main", "model_dir_folders", "model_folders"]

@@ -14,6 +14,13 @@ problem that ``fmpy.validate_fmu`` reports, or a DLL that exports anything but t
 2.0 functions or needs a DLL Windows does not ship, stops the build.
 
     python build_fmus.py [--sanitize] [--win64 auto|on|off] [--out DIR] [MODEL ...]
+
+``--model-dir DIR`` builds a user's models instead (`robofish new-fmu NAME` writes one):
+``DIR`` itself when it holds a ``model.toml``, else each subfolder that does, with the same
+flags and the same ``fmu_src/common/`` wrapper, into ``DIR/fmus/`` unless ``--out`` says
+otherwise.
+
+    python build_fmus.py --model-dir DIR [--sanitize] [--win64 auto|on|off] [--out DIR] [MODEL ...]
 """
 from __future__ import annotations
 
@@ -82,33 +89,76 @@ def build_all(out_dir: Path = DEFAULT_OUT, sanitize: bool = False, models: list[
     folders = model_folders()
     if not folders:
         raise BuildError(f"no model folders (*/model.toml) under {SRC}: build from a source checkout")
-    if models:
-        by_name = {load_model(f).name: f for f in folders}
-        missing = [m for m in models if m not in by_name]
-        if missing:
-            raise BuildError(f"unknown model(s) {missing}: expected some of {sorted(by_name)}")
-        folders = [by_name[m] for m in models]
-    return [build_model(f, out_dir, sanitize, win64=win64) for f in folders]
+    return [build_model(f, out_dir, sanitize, win64=win64) for f in _named(folders, models)]
+
+
+def _named(folders: list[Path], models: list[str] | None) -> list[Path]:
+    """The folders of the ``models`` named (all without names), in the order named."""
+    if not models:
+        return folders
+    by_name = {load_model(f).name: f for f in folders}
+    missing = [m for m in models if m not in by_name]
+    if missing:
+        raise BuildError(f"unknown model(s) {missing}: expected some of {sorted(by_name)}")
+    return [by_name[m] for m in models]
+
+
+def model_dir_folders(model_dir: Path) -> list[Path]:
+    """The model folders of a folder outside ``fmu_src/`` (``--model-dir``): the folder
+    itself when it holds a ``model.toml``, else each of its subfolders that does, sorted."""
+    if not model_dir.is_dir():
+        raise BuildError(f"--model-dir {model_dir}: no such folder: expected a model folder (one with a model.toml, "
+                         "e.g. from `robofish new-fmu NAME`) or a folder of them")
+    if (model_dir / "model.toml").is_file():
+        return [model_dir]
+    folders = sorted(p.parent for p in model_dir.glob("*/model.toml"))
+    if not folders:
+        raise BuildError(f"--model-dir {model_dir}: holds no model.toml, nor does any of its subfolders: expected a "
+                         "model folder (e.g. from `robofish new-fmu NAME`) or a folder of them")
+    return folders
+
+
+def model_dir_out(model_dir: Path) -> Path:
+    """Where ``--model-dir DIR`` builds to without ``--out``: ``DIR/fmus/`` (beside the
+    models, where the scenario `robofish new-fmu` writes finds its FMU)."""
+    return model_dir / "fmus"
+
+
+def build_model_dir(model_dir: Path, out_dir: Path | None = None, sanitize: bool = False,
+                    models: list[str] | None = None, win64: bool | None = None) -> list[Path]:
+    """Build the models of ``model_dir`` (`model_dir_folders`; or the named ones) into
+    ``out_dir`` (default `model_dir_out`), with the project's flags and shared wrapper."""
+    folders = _named(model_dir_folders(model_dir), models)
+    return [build_model(f, out_dir if out_dir is not None else model_dir_out(model_dir), sanitize, win64=win64)
+            for f in folders]
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="build_fmus.py", description=__doc__.splitlines()[0])
-    ap.add_argument("models", nargs="*", help="model names (default: all under fmu_src/)")
+    ap.add_argument("models", nargs="*", help="model names (default: all under fmu_src/, or of --model-dir)")
     ap.add_argument("--sanitize", action="store_true", help="build with ASan + UBSan into <out>/sanitize/")
     ap.add_argument("--win64", choices=["auto", "on", "off"], default=None,
                     help=f"binaries/win64 with {CROSS_CC}: auto (where it is found), on (required), off; "
                          f"default: ${ENV_WIN64} (1 on, 0 off, unset auto)")
-    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: fmus/)")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="output folder (default: fmus/ of the checkout; with --model-dir DIR: DIR/fmus/)")
+    ap.add_argument("--model-dir", type=Path, default=None,
+                    help="build the models of this folder instead of fmu_src/'s: the folder itself if it holds a "
+                         "model.toml, else each subfolder that does (e.g. from `robofish new-fmu NAME`)")
     args = ap.parse_args(argv)
     if shutil.which("gcc") is None:
         print("error: gcc not found on PATH", file=sys.stderr)
         return 2
-    out = args.out / "sanitize" if args.sanitize else args.out
+    out = args.out if args.out is not None else (
+        model_dir_out(args.model_dir) if args.model_dir is not None else DEFAULT_OUT)
+    out = out / "sanitize" if args.sanitize else out
     try:
         win64 = win64_wanted(args.sanitize, args.win64)
         if not args.sanitize and not win64 and win64_mode(args.win64) == "auto":
             print(NO_CROSS_COMPILER, file=sys.stderr)
-        for p in build_all(out, args.sanitize, args.models, win64=win64):
+        built = (build_model_dir(args.model_dir, out, args.sanitize, args.models, win64=win64)
+                 if args.model_dir is not None else build_all(out, args.sanitize, args.models, win64=win64))
+        for p in built:
             print(f"built {p.relative_to(ROOT) if p.is_relative_to(ROOT) else p}")
     except BuildError as e:
         print(f"error: {e}", file=sys.stderr)
