@@ -135,16 +135,21 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def run(name: str, out: Path) -> int:
-    """What the ``new-fmu`` verb does once its arguments are parsed (the ``robofish`` command
-    calls this)."""
+    """What ``new-fmu`` does once its arguments are parsed: 0 when written, 2 (one line on
+    stderr) when refused."""
     try:
         folder = new_fmu(name, out)
     except ScaffoldError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    print(f"wrote {folder}/ ({', '.join(TEMPLATE_FILES)})")
-    print(f"next: robofish build --model-dir {folder}   then: robofish run {folder / 'scenario.toml'}")
+    print(written_message(folder))
     return 0
+
+
+def written_message(folder: Path) -> str:
+    """What was written, and the commands that build and run it."""
+    return (f"wrote {folder}/ ({', '.join(TEMPLATE_FILES)})\n"
+            f"next: robofish build --model-dir {folder}   then: robofish run {folder / 'scenario.toml'}")
 
 
 if __name__ == "__main__":
