@@ -17,8 +17,8 @@ problem that ``fmpy.validate_fmu`` reports, or a DLL that exports anything but t
 
 ``--model-dir DIR`` builds a user's models instead (`robofish new-fmu NAME` writes one):
 ``DIR`` itself when it holds a ``model.toml``, else each subfolder that does, with the same
-flags and the same ``fmu_src/common/`` wrapper, into ``DIR/fmus/`` unless ``--out`` says
-otherwise.
+flags and the same ``fmu_src/common/`` wrapper, each into its model folder's ``fmus/``
+(``DIR/fmus/`` for a single model) unless ``--out`` names one folder for all.
 
     python build_fmus.py --model-dir DIR [--sanitize] [--win64 auto|on|off] [--out DIR] [MODEL ...]
 """
@@ -118,18 +118,21 @@ def model_dir_folders(model_dir: Path) -> list[Path]:
     return folders
 
 
-def model_dir_out(model_dir: Path) -> Path:
-    """Where ``--model-dir DIR`` builds to without ``--out``: ``DIR/fmus/`` (beside the
-    models, where the scenario `robofish new-fmu` writes finds its FMU)."""
-    return model_dir / "fmus"
+def model_out(folder: Path) -> Path:
+    """Where ``--model-dir`` builds a model folder's FMU without ``--out``: the folder's own
+    ``fmus/`` (``DIR/fmus/`` when ``DIR`` is the model folder, ``DIR/NAME/fmus/`` for each of
+    a folder of them), where the scenario `robofish new-fmu` writes beside it finds it."""
+    return folder / "fmus"
 
 
 def build_model_dir(model_dir: Path, out_dir: Path | None = None, sanitize: bool = False,
                     models: list[str] | None = None, win64: bool | None = None) -> list[Path]:
     """Build the models of ``model_dir`` (`model_dir_folders`; or the named ones) into
-    ``out_dir`` (default `model_dir_out`), with the project's flags and shared wrapper."""
+    ``out_dir`` (default: each into `model_out`, ``sanitize/`` below it for the sanitizer
+    build), with the project's flags and shared wrapper."""
     folders = _named(model_dir_folders(model_dir), models)
-    return [build_model(f, out_dir if out_dir is not None else model_dir_out(model_dir), sanitize, win64=win64)
+    return [build_model(f, out_dir if out_dir is not None else
+                        (model_out(f) / "sanitize" if sanitize else model_out(f)), sanitize, win64=win64)
             for f in folders]
 
 
@@ -141,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
                     help=f"binaries/win64 with {CROSS_CC}: auto (where it is found), on (required), off; "
                          f"default: ${ENV_WIN64} (1 on, 0 off, unset auto)")
     ap.add_argument("--out", type=Path, default=None,
-                    help="output folder (default: fmus/ of the checkout; with --model-dir DIR: DIR/fmus/)")
+                    help="output folder (default: fmus/ of the checkout; with --model-dir: each model folder's fmus/)")
     ap.add_argument("--model-dir", type=Path, default=None,
                     help="build the models of this folder instead of fmu_src/'s: the folder itself if it holds a "
                          "model.toml, else each subfolder that does (e.g. from `robofish new-fmu NAME`)")
@@ -149,9 +152,14 @@ def main(argv: list[str] | None = None) -> int:
     if shutil.which("gcc") is None:
         print("error: gcc not found on PATH", file=sys.stderr)
         return 2
-    out = args.out if args.out is not None else (
-        model_dir_out(args.model_dir) if args.model_dir is not None else DEFAULT_OUT)
-    out = out / "sanitize" if args.sanitize else out
+    if args.out is not None:
+        out = args.out
+    elif args.model_dir is None:
+        out = DEFAULT_OUT
+    else:
+        out = None   # each model folder's own fmus/ (build_model_dir)
+    if out is not None and args.sanitize:
+        out = out / "sanitize"
     try:
         win64 = win64_wanted(args.sanitize, args.win64)
         if not args.sanitize and not win64 and win64_mode(args.win64) == "auto":

@@ -4,8 +4,8 @@
 ``model_state.h``, ``doc.md`` (a first-order lag on one joint angle, built on the shared
 wrapper ``fmu_src/common/``), ``README.md`` (how to build, couple and run it) and
 ``scenario.toml`` (the lag between the N-CPG and the pike on joint 4, through a
-``[system]`` table).  ``robofish build --model-dir DIR/NAME`` builds it into
-``DIR/NAME/fmus/NAME.fmu``, where the scenario finds it.
+``[system]`` table).  ``robofish build --model-dir DIR/NAME`` (or ``--model-dir DIR``)
+builds it into ``DIR/NAME/fmus/NAME.fmu``, where the scenario finds it.
 
 The template's files hold placeholders (``@NAME@`` the model name, ``@INSTANCE@`` its
 instance name in the scenario, ``@GUARD@`` the header guard's prefix).  The folder is

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import re
+import struct
 
 import numpy as np
 import pytest
@@ -14,11 +15,13 @@ from fmpy.validation import validate_fmu
 
 import fmu_build
 from fmi_checks import run_call_sequence
+from test_fmu_safety import accepted, positions, tamper
 from fmu_build.build import model_dir_folders
 from fmu_build.compile import compile_command
 from fmu_build.scaffold import TEMPLATE_FILES, ScaffoldError, new_fmu
 from fmu_build.scaffold import main as new_fmu_main
 from robofish_cosim.cli import main as robofish
+from robofish_cosim.cosim.fmu import FMU, FMUError
 from robofish_cosim.io.trace import read_trace
 
 NAME = "LowPass"
@@ -152,8 +155,34 @@ def test_model_dir_is_one_model_or_a_folder_of_them(tmp_path):
     a, b = new_fmu("Alpha", tmp_path), new_fmu("Beta", tmp_path)
     assert model_dir_folders(tmp_path) == [a, b]
     assert model_dir_folders(a) == [a]
+    # built from the folder of models, each FMU still lands where its own scenario looks
+    assert fmu_build.main(["--model-dir", str(tmp_path), "--win64", "off", "Beta"]) == 0
+    assert (b / "fmus" / "Beta.fmu").is_file() and not (a / "fmus").exists() and not (tmp_path / "fmus").exists()
     (tmp_path / "empty").mkdir()
     with pytest.raises(fmu_build.BuildError, match="holds no model.toml"):
         model_dir_folders(tmp_path / "empty")
     with pytest.raises(fmu_build.BuildError, match="no such folder"):
         model_dir_folders(tmp_path / "missing")
+
+
+def test_a_tampered_state_is_refused_by_the_models_own_check(project):
+    """The wrapper checks ranges, GUID and checksum; the template's model_check_state what
+    only the model knows: its state in range, the outputs the functions of it."""
+    f = FMU(project / "fmus" / f"{NAME}.fmu", "lowpass")
+    try:
+        f.initialize()
+        for k in range(30):
+            f.set({"command": 0.5 * math.sin(k / 5)})
+            f.do_step(0.01)
+        s = f.get_state()
+        blob = f.serialize_state(s)
+        f.free_state(s)
+        assert accepted(f, blob)
+        angle = f.get(["angle"])["angle"]
+        output, state = positions(blob, angle)      # the output, and the model state it copies
+        for at, value in ((state, angle + 0.01), (state, 2.0), (state, float("nan")), (output, angle + 0.01)):
+            assert not accepted(f, tamper(blob, at, struct.pack("<d", value))), (at, value)
+        with pytest.raises(FMUError, match="does not match the state"):
+            f.deserialize_state(tamper(blob, state, struct.pack("<d", angle + 0.01)))
+    finally:
+        f.close()
