@@ -37,6 +37,10 @@ C_KEYWORDS = frozenset(
     "auto break case char const continue default do double else enum extern float for goto if inline int long "
     "register restrict return short signed sizeof static struct switch typedef union unsigned void volatile while "
     "_Bool _Complex _Imaginary".split())
+#: Macros and objects of the C headers the wrapper includes that a model name, pasted into
+#: the model's C symbol names, would expand or shadow (the build's gcc catches any other).
+C_RESERVED = frozenset("NAN INFINITY HUGE_VAL HUGE_VALF HUGE_VALL EOF NULL BUFSIZ errno stdin stdout stderr "
+                       "assert bool true false".split())
 
 
 class ScaffoldError(BuildError):
@@ -68,8 +72,9 @@ def check_name(name: str) -> str:
                             "'_'; it names the .fmu, its binary and prefixes its C symbols)")
     if len(name) > MAX_NAME:
         raise ScaffoldError(f"model name {name!r}: expected at most {MAX_NAME} characters")
-    if name in C_KEYWORDS or keyword.iskeyword(name):
-        raise ScaffoldError(f"model name {name!r}: expected a name that is not a C or Python keyword")
+    if name in C_KEYWORDS or name in C_RESERVED or keyword.iskeyword(name):
+        raise ScaffoldError(f"model name {name!r}: expected a name that is not a C or Python keyword or a standard "
+                            "C macro")
     if name.lower().startswith("fmi"):
         raise ScaffoldError(f"model name {name!r}: expected a name not starting with 'fmi' (the FMI standard's prefix)")
     models = project_models()

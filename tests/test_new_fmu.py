@@ -104,7 +104,7 @@ def test_scenario_runs_the_lag_between_ncpg_and_pike(project, tmp_path):
     assert sine(rate)[0] == pytest.approx(w * angle[0], rel=2e-3)
 
 
-@pytest.mark.parametrize("name", ["1abc", "low-pass", "int", "Pike", "ncpg", "fmi2Thing", "", "A" * 65])
+@pytest.mark.parametrize("name", ["1abc", "low-pass", "int", "NAN", "Pike", "ncpg", "fmi2Thing", "", "A" * 65])
 def test_bad_names_are_refused_and_write_nothing(tmp_path, capsys, name):
     with pytest.raises(ScaffoldError, match="model name"):
         new_fmu(name, tmp_path)
