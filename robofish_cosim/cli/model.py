@@ -1,4 +1,5 @@
-"""The model's verbs: build (the FMUs), plot (paper figures), cpg (the CF fit), calibrate."""
+"""The model's verbs: build (the FMUs, or your own), new-fmu (a model of your own), plot (paper figures),
+cpg (the CF fit), calibrate."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,8 +9,25 @@ from .lazy import _lazy
 
 def _build(args) -> int:
     import fmu_build
-    argv = list(args.models) + (["--sanitize"] if args.sanitize else []) + ["--out", str(args.out)]
+    from ..paths import fmu_dir
+    argv = list(args.models) + (["--sanitize"] if args.sanitize else [])
+    if args.model_dir is not None:
+        argv += ["--model-dir", str(args.model_dir)]
+    out = args.out if args.out is not None else (None if args.model_dir is not None else fmu_dir())
+    if out is not None:
+        argv += ["--out", str(out)]
     return fmu_build.main(argv)
+
+
+def _new_fmu(args) -> int:
+    from fmu_build.scaffold import ScaffoldError, new_fmu, written_message
+    from ..errors import InputError
+    try:
+        folder = new_fmu(args.name, args.out)
+    except ScaffoldError as e:
+        raise InputError(str(e)) from None
+    print(written_message(folder))
+    return 0
 
 
 def _plot(args) -> int:
@@ -37,11 +55,21 @@ def add_parsers(sub) -> None:
     """build, plot, cpg and calibrate, in `robofish --help`'s order."""
     from ..paths import FMU_DIR
 
-    p = sub.add_parser("build", help="compile the FMUs into fmus/ (build_fmus.py)")
+    p = sub.add_parser("build", help="compile the FMUs into fmus/ (build_fmus.py), or your own models (--model-dir)")
     p.add_argument("models", nargs="*", help="model names (default: all)")
     p.add_argument("--sanitize", action="store_true", help="ASan + UBSan build into fmus/sanitize/")
-    p.add_argument("--out", type=Path, default=FMU_DIR)
+    p.add_argument("--model-dir", type=Path, default=None,
+                   help="build your own models instead: DIR itself if it holds a model.toml (robofish new-fmu), "
+                        "else each subfolder that does; each into its folder's fmus/ unless --out (docs/new_fmu.md)")
+    p.add_argument("--out", type=Path, default=None,
+                   help=f"output folder (default: {FMU_DIR}; with --model-dir: each model folder's fmus/)")
     p.set_defaults(func=_build)
+
+    p = sub.add_parser("new-fmu", help="a C FMU project of your own on the shared FMI wrapper: NAME/ with model.toml, "
+                                       "model.c, doc.md, README.md and a scenario that couples it (docs/new_fmu.md)")
+    p.add_argument("name", help="the model name, a C identifier (e.g. LowPass)")
+    p.add_argument("--out", type=Path, default=Path("."), help="folder to create NAME/ in (default: .)")
+    p.set_defaults(func=_new_fmu)
 
     p = sub.add_parser("plot", help="write figures: cpg (paper Fig. 3-5), swim (trajectory, speeds)")
     p.add_argument("what", choices=["cpg", "swim"])
