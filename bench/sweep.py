@@ -31,7 +31,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from robofish_cosim.experiments.batch.execution import Executor, Workers, worker_identity  # noqa: E402
+from robofish_cosim.experiments.batch.execution import Executor, Workers  # noqa: E402
+from robofish_cosim.experiments.batch.worker_process import worker_identity  # noqa: E402
 from robofish_cosim.experiments.batch.sweep import run_sweep  # noqa: E402
 from robofish_cosim.experiments.batch.sweep_file import parse_sweep  # noqa: E402
 from robofish_cosim.outputs import write_json  # noqa: E402

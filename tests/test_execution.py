@@ -10,7 +10,8 @@ import pytest
 
 from agents.pso import optimize
 from robofish_cosim.cli import main as cli
-from robofish_cosim.experiments.batch.execution import Executor, Workers, map_jobs, run_jobs, worker_identity
+from robofish_cosim.experiments.batch.execution import Executor, Workers, map_jobs, run_jobs
+from robofish_cosim.experiments.batch.worker_process import worker_identity
 from robofish_cosim.experiments.optimisation.optimisation import parse_seeds, pso_evaluation
 from robofish_cosim.errors import InputError
 
@@ -113,7 +114,7 @@ def test_without_pdeathsig_a_worker_watches_its_parent(tmp_path):
     import time
     from cli_process import alive
     from robofish_cosim.paths import ROOT
-    child = ("import os, threading, time; from robofish_cosim.experiments import execution as e; "
+    child = ("import os, threading, time; from robofish_cosim.experiments.batch import worker_process as e; "
              "e.PARENT_WATCH_SECONDS = 0.05; "
              "threading.Thread(target=e._watch_parent, args=(os.getppid(),), daemon=True).start(); "
              "print(os.getpid(), flush=True); time.sleep(60)")

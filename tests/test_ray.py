@@ -8,7 +8,7 @@ Ray turns a node address of 127.0.0.1 into the machine's network address (so tha
 machines can join), and then its servers listen on every interface and its token
 authentication (on by default in recent Ray) wants a token: the cluster's head node used
 to refuse to start without one, which is why this test skipped.  Both Rays here run as
-single-node Rays (`execution.single_node_ray_environment`): the nodes keep 127.0.0.1 and
+single-node Rays (`ray_setup.single_node_ray_environment`): the nodes keep 127.0.0.1 and
 share a token of this process's own.
 """
 from __future__ import annotations
@@ -23,8 +23,9 @@ from pathlib import Path
 import pytest
 
 from robofish_cosim.cli import main as cli
-from robofish_cosim.experiments.batch import execution
-from robofish_cosim.experiments.batch.execution import Executor, map_jobs, worker_identity
+from robofish_cosim.experiments.batch import ray_setup
+from robofish_cosim.experiments.batch.execution import Executor, map_jobs
+from robofish_cosim.experiments.batch.worker_process import worker_identity
 from robofish_cosim.experiments.batch.sweep import run_sweep
 
 from test_sweep import seeded_sweep, table, without_wall_time
@@ -39,12 +40,12 @@ LOOPBACK = ("127.", "[::ffff:127.", "[::1]")
 def cluster(tmp_path_factory):
     """The address of a running two-node Ray cluster on 127.0.0.1: Ray's own
     `cluster_utils.Cluster` (its nodes' processes below this one), as a single-node Ray
-    (`execution.single_node_ray_environment`: without it Ray gives the nodes the machine's
+    (`ray_setup.single_node_ray_environment`: without it Ray gives the nodes the machine's
     network address and its servers listen on every interface)."""
     from ray.cluster_utils import Cluster
     tmp = tmp_path_factory.mktemp("ray")
     node = dict(num_cpus=1, object_store_memory=80_000_000, include_dashboard=False, temp_dir=str(tmp))
-    with execution.single_node_ray_environment(ray):
+    with ray_setup.single_node_ray_environment(ray):
         nodes = Cluster(shutdown_at_exit=True)
         try:
             nodes.add_node(wait=False, **node)

@@ -9,16 +9,11 @@ Local workers are processes started with "spawn" (a clean interpreter: no FMU ha
 lock or thread inherited from the parent) in a process group of their own, so that a
 Ctrl-C at the terminal reaches only the parent, which decides: the first one stops
 handing out jobs and waits for those running (their results are kept), a second one (or
-SIGTERM) stops at once.  A worker dies with its parent, even one killed with SIGKILL (which
-gives the parent no chance to end them): on Linux the kernel sends it SIGKILL when the
-parent ends (prctl PR_SET_PDEATHSIG), elsewhere a thread of the worker watches the
-parent's pid and ends the worker once it has changed.  Ray (optional: `pip install 'robofish-cosim[ray]'`) runs the same
-function as Ray tasks, on a local Ray started for the run or on an existing cluster
+SIGTERM) stops at once.  A worker dies with its parent (worker_process.py says how).  Ray
+(optional: `pip install 'robofish-cosim[ray]'`) runs the same function as Ray tasks, on a
+local Ray started for the run (on 127.0.0.1 only, ray_setup.py) or on an existing cluster
 (`address`); at most four times as many tasks as CPUs are in flight, so an interrupt loses
-little.  A local Ray listens on 127.0.0.1 only (`local_ray`: Ray turns a node address of
-127.0.0.1 into the machine's network address unless told it is a single-node Ray) and
-authenticates with a token of this process's own (Ray's token authentication, without
-writing ~/.ray/auth_token).
+little.
 
 FMUs are never pickled: a job carries data (a scenario as a dict, a seed), and the
 function builds what it needs inside its worker, reusing it across the jobs that worker
@@ -28,26 +23,16 @@ go on.
 """
 from __future__ import annotations
 
-import atexit
 import contextlib
 import multiprocessing
 import os
-import secrets
-import signal
-import sys
-import threading
-import time
-import traceback
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
-from typing import Any, Callable, Hashable, Iterator, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
-from ...errors import InputError
 from ..single_run.interrupts import SigintGuard
-
-RAY_MISSING = ("--ray: Ray is not installed in this Python environment ({python}); install the optional "
-               "extra with `pip install 'robofish-cosim[ray]'` (or `pip install ray`), or run without --ray "
-               "(local worker processes)")
+from .ray_setup import check_ray_address, local_ray, require_ray, single_node_ray_environment
+from .worker_process import Done, _call, _worker_init, close_worker_resources
 
 
 @dataclass(frozen=True)
@@ -96,196 +81,6 @@ def executor_for(workers: int | None, ray: str | None) -> Executor:
             check_ray_address(ray)
         return Executor.ray(None if ray == "local" else ray, workers)
     return Executor.local(workers)
-
-
-def check_ray_address(address: str, timeout: float = 5.0) -> None:
-    """InputError unless something accepts a TCP connection at --ray's HOST:PORT within
-    `timeout` s (ray.init would otherwise retry a dead address for minutes).  "auto" and
-    "ray://..." addresses are left to Ray."""
-    import socket
-    if address == "auto" or "://" in address:
-        return
-    host, sep, port = address.rpartition(":")
-    if not sep or not host or not port.isdigit():
-        raise InputError(f"--ray {address!r}: expected 'auto' or a cluster's HOST:PORT (e.g. 10.0.0.5:6379)")
-    try:
-        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
-    except OSError as e:
-        raise InputError(f"--ray {address}: no Ray cluster answers there ({e.strerror or e}); start one with "
-                         "`ray start --head` (docs/ray.md) or give its address") from None
-
-
-#: Ray's token for the local Rays this process starts (one per process: Ray's driver keeps
-#: the first token it reads); a token of the user's own (RAY_AUTH_TOKEN) is used instead.
-_LOCAL_RAY_TOKEN = secrets.token_hex(32)
-#: What makes Ray keep a node on 127.0.0.1: Ray reads it at import (ray_constants) and
-#: then gives a node the localhost address instead of the machine's network address.
-_SINGLE_NODE_VARIABLE = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
-
-
-@contextlib.contextmanager
-def single_node_ray_environment(ray):
-    """While a local Ray runs: its processes (which inherit the environment; Ray starts
-    workers as it needs them) and this driver take 127.0.0.1 as the node address and a
-    token of this process's own."""
-    saved = {k: os.environ.get(k) for k in (_SINGLE_NODE_VARIABLE, "RAY_AUTH_TOKEN")}
-    os.environ[_SINGLE_NODE_VARIABLE] = "0"
-    os.environ.setdefault("RAY_AUTH_TOKEN", _LOCAL_RAY_TOKEN)
-    constants = getattr(getattr(ray, "_private", None), "ray_constants", None)
-    had = getattr(constants, "ENABLE_RAY_CLUSTER", None)
-    if had is not None:  # ray imported before the variable was set: tell this driver too
-        constants.ENABLE_RAY_CLUSTER = False
-    try:
-        yield
-    finally:
-        if had is not None:
-            constants.ENABLE_RAY_CLUSTER = had
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
-def local_ray(ray, workers: int) -> None:
-    """ray.init for a Ray of this run only (inside `single_node_ray_environment`, until
-    ray.shutdown): `workers` CPUs, a small object store (jobs and results are small), no
-    dashboard, every process on 127.0.0.1."""
-    ray.init(num_cpus=workers, object_store_memory=80 * 1024 ** 2, include_dashboard=False,
-             _node_ip_address="127.0.0.1", log_to_driver=False, configure_logging=False)
-
-
-def require_ray():
-    """The `ray` module, or InputError saying how to install it."""
-    try:
-        import ray
-    except ImportError:
-        import sys
-        raise InputError(RAY_MISSING.format(python=sys.executable)) from None
-    return ray
-
-
-@dataclass
-class Done:
-    """A finished job: its position in the list, its result or its error."""
-
-    index: int
-    result: Any = None
-    error: str | None = None
-    traceback: str | None = None
-
-    @property
-    def ok(self) -> bool:
-        return self.error is None
-
-
-# ---------------------------------------------------------------------- what a worker keeps
-
-_RESOURCES: dict[Hashable, Any] = {}  # this process's reusable objects (one worker's systems)
-
-
-def worker_resource(key: Hashable, build: Callable[[], Any], limit: int = 4) -> Any:
-    """The object this process built for `key`, or `build()` kept for the next jobs (at most
-    `limit` kept: the oldest is closed when a new one comes).  Objects with a `close()` are
-    closed at exit."""
-    if key in _RESOURCES:
-        return _RESOURCES[key]
-    while len(_RESOURCES) >= limit:
-        _close(_RESOURCES.pop(next(iter(_RESOURCES))))
-    _RESOURCES[key] = obj = build()
-    return obj
-
-
-def drop_worker_resource(key: Hashable) -> None:
-    """Close and forget `key`'s object (after a job left it in a state not worth reusing)."""
-    if key in _RESOURCES:
-        _close(_RESOURCES.pop(key))
-
-
-def _close(obj) -> None:
-    close = getattr(obj, "close", None)
-    if close is not None:
-        try:
-            close()
-        except Exception:
-            pass
-
-
-@atexit.register
-def _close_all() -> None:
-    while _RESOURCES:
-        _close(_RESOURCES.pop(next(iter(_RESOURCES))))
-
-
-def close_worker_resources(hold: float) -> int:
-    """Close what this worker keeps (its FMUs and their extracted folders) after `hold`
-    seconds (so that one such job lands on each worker); the number closed.  Ray ends its
-    workers without running their atexit hooks, so `Workers.close` sends this first."""
-    import time
-    time.sleep(hold)
-    n = len(_RESOURCES)
-    _close_all()
-    return n
-
-
-def worker_identity(hold: float = 0.0) -> dict:
-    """Where a job ran: host, process id and, on Ray, the node's id (a job function for
-    checks); `hold`: seconds to keep the worker busy first (so that jobs spread out)."""
-    import socket
-    import time
-    time.sleep(hold)
-    node = None
-    try:
-        import ray
-        if ray.is_initialized():
-            node = ray.get_runtime_context().get_node_id()
-    except ImportError:
-        pass
-    return {"host": socket.gethostname(), "pid": os.getpid(), "ray_node": node}
-
-
-def _call(fn: Callable, job: Any, index: int) -> Done:
-    """`fn(job)` as a Done (runs in the worker)."""
-    try:
-        return Done(index, fn(job))
-    except Exception as e:
-        return Done(index, error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc())
-
-
-PARENT_WATCH_SECONDS = 0.5  # how often a worker without PR_SET_PDEATHSIG looks for its parent
-_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
-
-
-def _worker_init(parent: int | None = None) -> None:
-    """A local worker: in a process group of its own (a terminal's Ctrl-C goes to the parent
-    only), and ended when its parent `parent` (a pid) ends."""
-    try:
-        os.setpgrp()
-    except (AttributeError, OSError):
-        pass
-    if parent is not None:
-        die_with_parent(parent)
-
-
-def die_with_parent(parent: int) -> None:
-    """End this process when the process `parent` ends (the module docstring says how)."""
-    if sys.platform.startswith("linux"):
-        try:
-            import ctypes
-            libc = ctypes.CDLL(None, use_errno=True)
-            if libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0:
-                if os.getppid() != parent:  # the parent ended before the prctl call
-                    os._exit(1)
-                return
-        except (OSError, AttributeError):
-            pass
-    threading.Thread(target=_watch_parent, args=(parent,), name="parent-watch", daemon=True).start()
-
-
-def _watch_parent(parent: int) -> None:
-    while os.getppid() == parent:
-        time.sleep(PARENT_WATCH_SECONDS)
-    os._exit(1)
 
 
 # ---------------------------------------------------------------------- running

@@ -68,7 +68,7 @@ def run_point(job: PointJob) -> dict:
     """Run one point in a worker (reusing the worker's system for the same configuration);
     returns the run's status, error and summary.  Raises if the run could not start."""
     from ...scenario import parse_scenario
-    from .execution import drop_worker_resource, worker_resource
+    from .worker_process import drop_worker_resource, worker_resource
     from ..single_run.run import run_scenario, system_key
     sc = parse_scenario(job.doc, job.source, Path(job.base_dir))
     key = ("PikeSystem",) + system_key(sc)

@@ -370,7 +370,7 @@ def pso_evaluation(job: tuple) -> float:
     """One objective call in a worker: job = (the env's keyword arguments, params (7,) in
     degrees); the worker keeps one env per set of arguments (with the robot's protocol, each
     worker is a robot of its own, swimming on from its last evaluation)."""
-    from ..batch.execution import worker_resource
+    from ..batch.worker_process import worker_resource
     kw, params = job
     env = worker_resource(("PikeNCPGEnv", json.dumps(kw, sort_keys=True)), lambda: PikeNCPGEnv(**kw))
     return pso_objective(env)(np.asarray(params, float))
