@@ -20,7 +20,7 @@ with everything computed so far; if writing an output fails, the status says so.
 Ctrl-C is taken at the end of the swimming period in progress; a second one stops the
 stepping or the controller at once (`interrupts.SigintGuard`).  While the outputs are
 being written Ctrl-C waits for them, except that one pressed during the plots skips the
-rest of the plots.  `warnings` in summary.json: see `run_warnings`.
+rest of the plots.  `warnings` in summary.json: see `run_warnings`; its other keys: `run_summary`.
 
 A run is four steps, each a method of `_Run`: open the trace, install the schedule
 (scheduled CPG changes, disturbances, the controller's start), swim (period by period,
@@ -41,21 +41,22 @@ from typing import Callable, Iterable
 import numpy as np
 
 from ... import __version__
-from ...cosim.fish import PikeSystem, Swim, swim_inputs
+from ...cosim.fish import PikeSystem, Swim
 from ...errors import InputError
 from ...cosim.body import BodyGeometry
 from ...io.disturbance_trace import DisturbanceTrace
 from ...io.metric_channels import MetricChannels
 from ...io.scene import SceneSpec
-from ...io.trace import TraceWriter, TypedField
+from ...io.trace import TraceWriter
 from ...outputs import OutputFolder, StagedFile, write_json
 from ...scenario import MAX_DURATION, Scenario, load_scenario
 from ...scenario.checks import duration_steps_problem
 from ...scenario.schema import run_budget_problem
-from ...task.metrics import phase_summary
 from .controllers import make_controller
 from .interrupts import SigintGuard
+from .run_summary import _summary, _summary_bytes
 from .run_warnings import FMUWarnings, scenario_warnings
+from .trace_fields import _fmpy_version, _recorded_fields, _typed_fields
 
 RUN_OUTPUTS = ("summary.json", "trace.mcap", "trace.mcap.part", "trajectory.png", "signals.png")
 
@@ -390,63 +391,3 @@ class _Run:
         self.chunks_rows.append(rows.copy())
         if self.writer is not None:
             self._trace(steps, t, rows)
-
-
-def _summary_bytes(summary: dict) -> bytes:
-    return (json.dumps(summary, indent=2) + "\n").encode()
-
-
-def _summary(sc: Scenario, system: PikeSystem, t, rows, status, error, wall, started, files, warnings) -> dict:
-    idx = system.master.signal_index
-    freq = rows[:, idx["ncpg.frequency"]]
-    bounds = sc.disturbances.phase_boundaries(sc.duration) + [c.time for c in sc.schedule if c.time > 0]
-    end = float(t[-1]) if len(t) else 0.0
-    body = BodyGeometry.of_system(system)
-    phases = phase_summary(swim_inputs(t, rows, idx, body), freq, bounds, min(sc.duration, end), sc.settle_periods,
-                           system.fish_mass(), body.length, sc.imu_distance, sc.phase_label) if len(t) > 2 else []
-    return {"status": status, "error": error, "scenario": sc.name, "comm_step": sc.comm_step,
-            "settings": sc.settings(), "simulated_time": end, "steps": int(len(t) - 1),
-            "wall_time": wall, "started": started, "fish_mass": system.fish_mass(), "body_length": body.length,
-            "fmus": {n: {"guid": f.guid, "path": str(f.path)} for n, f in zip(system.master.names, system.master.fmus)},
-            "files": list(files), "warnings": list(warnings), "phases": phases, "version": __version__}
-
-
-#: the fish's own instances: their Real signals are for the trace's signal channels, not /fmu/values
-_FISH_INSTANCES = ("pike", "ncpg", "servo")
-
-
-def _typed_fields(m) -> list[TypedField]:
-    """What /fmu/values carries: every signal of another FMU than the fish's own, and every
-    signal of a type other than Real, each with its FMI type and unit."""
-    fields = []
-    for ref in m.signal_index:
-        inst, var = ref.split(".", 1)
-        typ = m.types[ref]
-        if inst not in _FISH_INSTANCES or typ != "Real":
-            unit = m.fmus[m.names.index(inst)].variables[var].unit or ""
-            fields.append(TypedField(ref, typ, unit))
-    return fields
-
-
-def _recorded_fields(m, record) -> list[TypedField]:
-    """The Real signals of the fish's own instances that the system's record table names
-    (the base's and `[system.record]`'s): /signals carries each, in its group or in the
-    instance's /record group (those of other FMUs and of other types are on /fmu/values)."""
-    fields = []
-    for inst, names in record.items():
-        if inst not in _FISH_INSTANCES or inst not in m.names:
-            continue
-        variables = m.fmus[m.names.index(inst)].variables
-        for var in names:
-            ref = f"{inst}.{var}"
-            if ref in m.signal_index and m.types[ref] == "Real":
-                fields.append(TypedField(ref, "Real", variables[var].unit or ""))
-    return fields
-
-
-def _fmpy_version() -> str:
-    try:
-        import fmpy
-        return fmpy.__version__
-    except Exception:
-        return "unknown"
