@@ -15,7 +15,9 @@ import pytest
 
 from robofish_cosim.cli import main as cli
 from robofish_cosim.cosim.servo_system import SERVO_PRESETS
-from robofish_cosim.experiments.servo_identification.identify import Bench, bench_text, read_log, simulate_loop, thermal_load_of
+from robofish_cosim.experiments.servo_identification.bench_file import Bench, bench_text
+from robofish_cosim.experiments.servo_identification.bench_log import read_log
+from robofish_cosim.experiments.servo_identification.servo_model import simulate_loop, thermal_load_of
 from robofish_cosim.experiments.servo_identification.bench import (BenchRig, SensorNoise, bench_protocol, simulate_bench,
                                                     write_log)
 from robofish_cosim.paths import ROOT
