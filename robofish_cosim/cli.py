@@ -168,7 +168,7 @@ def _adapt(args) -> int:
     print(f"{len(ctl.decisions)} decisions, {ctl.agent.online_updates} online updates, "
           f"{sum(d['reverted'] for d in ctl.decisions)} reverts to best")
     if best:
-        from .experiments.optimisation.optimisation import format_deg as deg
+        from .experiments.optimisation.steady import format_deg as deg
         print(f"best at the end: A = {deg(best['amplitudes_deg'])} deg, lags = {deg(best['phase_lags_deg'])} deg, "
               f"reward {best['reward']:.2f}")
     return 0
@@ -347,7 +347,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "fields (--episodes and --seed win over the file's)")
     _execution_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_lazy("experiments.optimisation.optimisation", "train_command"))
+    p.set_defaults(func=_lazy("experiments.optimisation.train", "train_command"))
 
     p = sub.add_parser("optimize", help="optimise the N-CPG with PSO, CMA-ES or TPE on the env's objective")
     p.add_argument("--method", default="pso", choices=["pso", "cmaes", "tpe"],
@@ -361,7 +361,7 @@ def build_parser() -> argparse.ArgumentParser:
     _configuration_arguments(p)
     _execution_arguments(p, default_workers="1: evaluate the swarm in this process")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_lazy("experiments.optimisation.optimisation", "optimize_command"))
+    p.set_defaults(func=_lazy("experiments.optimisation.optimize", "optimize_command"))
 
     p = sub.add_parser("run", help="co-simulate a scenario file: trace.mcap, summary.json, plots")
     p.add_argument("scenario", help="scenario file (TOML), e.g. scenarios/calm.toml")

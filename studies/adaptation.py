@@ -96,7 +96,7 @@ def references(agents: Path, seeds, budget: int = 600) -> None:
     """PSO optimum of the steady condition before and under each steady disturbance."""
     from agents.pso import optimize
     from robofish_cosim.envs import PikeNCPGEnv
-    from robofish_cosim.experiments.optimisation.optimisation import pso_objective
+    from robofish_cosim.experiments.optimisation.optimize import pso_objective
     from robofish_cosim.scenario import load_scenario, parse_scenario
     conditions = {
         "calm": [],

@@ -12,7 +12,8 @@ from agents.pso import optimize
 from robofish_cosim.cli import main as cli
 from robofish_cosim.experiments.batch.execution import Executor, Workers, map_jobs, run_jobs
 from robofish_cosim.experiments.batch.worker_process import worker_identity
-from robofish_cosim.experiments.optimisation.optimisation import parse_seeds, pso_evaluation
+from robofish_cosim.experiments.optimisation.optimize import pso_evaluation
+from robofish_cosim.experiments.optimisation.train import parse_seeds
 from robofish_cosim.errors import InputError
 
 
@@ -54,7 +55,7 @@ def test_a_worker_keeps_its_env_across_batches():
 
 def test_pso_on_workers_gives_the_serial_history():
     from robofish_cosim.envs import PikeNCPGEnv
-    from robofish_cosim.experiments.optimisation.optimisation import pso_objective
+    from robofish_cosim.experiments.optimisation.optimize import pso_objective
     env = PikeNCPGEnv()
     try:
         serial = optimize(pso_objective(env), budget=13, seed=5, n_particles=4)

@@ -125,7 +125,7 @@ def test_steady_figures_are_the_summaries_metrics():
     """One definition each: the figures of a row are the env's steady-swim metrics
     (optimisation.steady_swim, PikeSystem.window_metrics) of the same window, and the
     cost of transport is task/metrics' E / (m g d)."""
-    from robofish_cosim.experiments.optimisation.optimisation import steady_swim
+    from robofish_cosim.experiments.optimisation.steady import steady_swim
     from robofish_cosim.task.metrics import cost_of_transport
     from robofish_cosim.task.paper import G
     for name in ("paper", "standard"):

@@ -53,7 +53,7 @@ from .sweep import RecordLog
 from .tune_file import TuneSpec, load_tune
 
 TUNE_OUTPUTS = ("tune.json", "trials.csv", "best_config.json")
-#: the steady figures kept of each training (optimisation.STEADY_KEYS) and their units
+#: the steady figures kept of each training (optimisation/steady.py, STEADY_KEYS) and their units
 FIGURES = {"reward": "1", "mean_u": "m/s", "net_speed": "m/s", "mean_power": "W", "cost_of_transport": "1"}
 
 
@@ -82,7 +82,8 @@ def run_trial(job: TrialJob) -> dict:
     training fails or the objective is not a finite number."""
     import torch
     from agents.dqn import DQNConfig, make_env_fn, train
-    from ..optimisation.optimisation import env_id_of, env_settings, steady_record
+    from ..optimisation.env_options import env_id_of, env_settings
+    from ..optimisation.steady import steady_record
     torch.set_num_threads(1)  # the workers share the CPUs
     per_seed = []
     for s in job.seeds:

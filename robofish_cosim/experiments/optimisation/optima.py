@@ -177,7 +177,7 @@ def steady_figures(config: ModelConfiguration, amplitudes_deg: Sequence[float], 
     metrics (None where the configuration has no servo), the reached joint amplitudes and,
     with servos, the winding's thermal load at the end and at equilibrium
     (task.metrics.thermal_equilibrium: the mean copper loss over the continuous-torque loss)."""
-    from .optimisation import steady_window
+    from .steady import steady_window
     s = steady_window(amplitudes_deg, phase_lags_deg, config.env_kwargs(), settle_periods=settle_periods,
                       measure_periods=measure_periods)
     w = s.window
@@ -256,7 +256,7 @@ def optimum_of(config: ModelConfiguration | str, method: str, seed: int, budget:
                 curve = [float(r["best_reward"]) for r in csv.DictReader(f)]
         best, evaluations = res.best_params, res.total_steps
     else:
-        from .optimisation import pso_objective, run_optimizer
+        from .optimize import pso_objective, run_optimizer
         env = gym.make(config.env_id, **config.env_kwargs()).unwrapped
         try:
             pr = run_optimizer(method, pso_objective(env), budget.evaluations, seed)
