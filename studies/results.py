@@ -56,7 +56,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 
-from robofish_cosim.experiments.optimisation import optima
+from robofish_cosim.experiments.optimisation import constraints, optima, optima_report, seed_csv
 from robofish_cosim.outputs import write_text
 
 NOTES_MARKER = "<!-- notes below this line are kept when studies/results.py regenerates the file -->"
@@ -78,7 +78,7 @@ def run(configs, seeds: int, budget: optima.Budget, progress=print, executor=Non
         for seed in range(seeds):
             for method in methods:
                 r = next(results)
-                progress(f"{c.name} {method} seed {seed}: A = {optima._list(r['amplitudes_deg'])}, "
+                progress(f"{c.name} {method} seed {seed}: A = {optima_report._list(r['amplitudes_deg'])}, "
                          f"u = {r['mean_u']:.3f} m/s, reward {r['reward']:.1f}, {r['wall_time']:.0f} s")
                 rows.append(r)
     return rows
@@ -149,7 +149,7 @@ def markdown(sections, rows, png_name: str | None, csv_name: str, notes: str = "
         "that the measured swimming drives it to (above 0.9 the servo lowers its torque limit; a 20-period swim "
         "from a cold servo has not reached it).  Energies are differences of the FMUs' running integrals.  "
         "Reached amplitudes: half the peak-to-peak joint angle.  "
-        f"Mean ± standard deviation over seeds (ddof 1); an amplitude within {optima.BOUND_TOLERANCE_DEG:g} deg "
+        f"Mean ± standard deviation over seeds (ddof 1); an amplitude within {constraints.BOUND_TOLERANCE_DEG:g} deg "
         "of 60 deg counts as on the bound.  'Best-reward gain in the last third': how much the best reward "
         "found rose over the last third of the budget (0: converged; the curves are in "
         + (f"`{png_name}`, for the configurations {', '.join(f'`{c}`' for c in in_figure) or 'none'}: the "
@@ -161,11 +161,11 @@ def markdown(sections, rows, png_name: str | None, csv_name: str, notes: str = "
     for c, run_line in sections:
         rs = [r for r in rows if r["configuration"] == c.name]
         lines += [f"## Configuration `{c.name}`", "", f"Model: {c.description}.", "", RUN_PREFIX + run_line, ""]
-        lines += optima.findings(c, rs) + [""]
-        lines += optima.summary_table([r for r in rs if r["method"] in optima.METHODS]) + [""]
+        lines += optima_report.findings(c, rs) + [""]
+        lines += optima_report.summary_table([r for r in rs if r["method"] in optima.METHODS]) + [""]
         lines += ["Per seed ('initial': the paper's initial parameters A = [10, 15, 20, 25] deg, lags "
                   "[30, 15, 15] deg in this configuration):", ""]
-        lines += optima.seed_table(rs) + [""]
+        lines += optima_report.seed_table(rs) + [""]
         if any(r.get("long") for r in rs):
             lines += [f"The same parameters over the last {optima.LONG_MEASURE_PERIODS} periods of "
                       f"{optima.LONG_SWIM_PERIODS} swum from rest (20 min, about three thermal time constants of the "
@@ -173,8 +173,8 @@ def markdown(sections, rows, png_name: str | None, csv_name: str, notes: str = "
                       "the torque limit falls above 0.9; saturation: the fraction of that minute at the torque limit; "
                       f"issue 21's bar: net speed at least {optima.SUSTAINED_GAIN_MIN:.0%} above the paper gait's with "
                       f"no servo saturated more than {optima.SUSTAINED_SATURATION_MAX:.0%} of the minute):", ""]
-            lines += optima.long_summary_table([r for r in rs if r["method"] in optima.METHODS]) + [""]
-            lines += optima.long_seed_table(rs) + [""]
+            lines += optima_report.long_summary_table([r for r in rs if r["method"] in optima.METHODS]) + [""]
+            lines += optima_report.long_seed_table(rs) + [""]
     lines += [NOTES_MARKER, notes.strip("\n"), ""]
     return "\n".join(lines)
 
@@ -286,7 +286,7 @@ def main(argv=None) -> int:
         configs = [] if args.render else [optima.configuration(c) for c in (args.config or optima.DEFAULT_CONFIGURATIONS)]
         run_names = {c.name for c in configs}
         kept = [] if args.fresh or not csv_path.is_file() else \
-            [r for r in optima.read_seed_csv(csv_path) if r["configuration"] not in run_names]
+            [r for r in seed_csv.read_seed_csv(csv_path) if r["configuration"] not in run_names]
     except (ValueError, OSError) as e:
         print(f"studies/results.py: {e}", file=sys.stderr)
         return 2
@@ -340,8 +340,8 @@ def main(argv=None) -> int:
     order = [c.name for c, _ in sections]
     rows = sorted(kept + new, key=lambda r: order.index(r["configuration"]))
     csv_path.parent.mkdir(parents=True, exist_ok=True)
-    optima.write_seed_csv(rows, csv_path)
-    optima.plot_convergence(rows, png, budget.episode_steps)
+    seed_csv.write_seed_csv(rows, csv_path)
+    optima_report.plot_convergence(rows, png, budget.episode_steps)
     write_text(out, markdown(sections, rows, rel(png), rel(csv_path), kept_notes(out)))
     if ship:
         ship_agent(agent_tmp, Path(agent_out), this_run)

@@ -13,7 +13,7 @@ import pytest
 
 from agents import cmaes, pso, tpe
 from robofish_cosim.cli import main
-from robofish_cosim.experiments.optimisation.optima import active_constraints, bound_reasons
+from robofish_cosim.experiments.optimisation.constraints import active_constraints, bound_reasons
 
 METHODS = {"pso": pso.optimize, "cmaes": cmaes.optimize, "tpe": tpe.optimize}
 #: An interior optimum of the feasible set, and one outside it: the tail beyond 60 deg and the
@@ -151,12 +151,12 @@ def test_sustained_verdict_is_issue_21s_bar():
 
 
 def test_the_long_table_and_csv_carry_the_verdict_and_the_bounds(tmp_path):
-    from robofish_cosim.experiments.optimisation import optima
+    from robofish_cosim.experiments.optimisation import optima, optima_report, seed_csv
     long = {k: None for k in optima.LONG_KEYS}
     base = {"configuration": "bounded", "seed": 0, "evaluations": 3, "search_reward": 1.0, "wall_time": 1.0,
             "curve": [1.0], "gain_last_third": 0.0, "phase_lags_deg": [30.0, 15.0, 15.0],
             "joint_amplitude_deg": [1.0] * 4, "saturation_fraction": [0.0] * 4, "thermal_equilibrium": [0.5] * 4,
-            "thermal_load": [0.1] * 4, **{k: 1.0 for k in optima.CSV_COLUMNS[4:]}}
+            "thermal_load": [0.1] * 4, **{k: 1.0 for k in seed_csv.CSV_COLUMNS[4:]}}
     def row(method, amps, speed, sat):
         return {**base, "method": method, "amplitudes_deg": amps,
                 "long": {**long, "net_speed": speed, "mean_u": speed, "v_range": 0.1, "mean_electrical_power": 5.0,
@@ -164,11 +164,11 @@ def test_the_long_table_and_csv_carry_the_verdict_and_the_bounds(tmp_path):
                          "thermal_load": [0.8] * 4, "thermal_equilibrium": [0.85] * 4,
                          "joint_amplitude_deg": [1.0] * 4, "reward": 2.0}}
     rows = [row("initial", [10, 15, 20, 25], 0.3, 0.9), row("cmaes", [10, 15, 20, 60], 0.4, 0.1)]
-    table = optima.long_seed_table(rows)
+    table = optima_report.long_seed_table(rows)
     assert "+33%" in table[-1] and "| yes |" in table[-1] and "tail joint's amplitude on its 60 deg upper" in table[-1]
     assert "passes (>= +15%, saturation <= 20%)" in table[0]
-    line = optima.findings(optima.configuration("bounded"), rows)[0]
+    line = optima_report.findings(optima.configuration("bounded"), rows)[0]
     assert line.startswith("- CMA-ES in `bounded`") and "1 of 1 optima beat the paper gait's net speed by at least 15%" in line
-    path = optima.write_seed_csv(rows, tmp_path / "rows.csv")
-    back = optima.read_seed_csv(path)
+    path = seed_csv.write_seed_csv(rows, tmp_path / "rows.csv")
+    back = seed_csv.read_seed_csv(path)
     assert back[1]["long"]["thermal_equilibrium"] == [0.85] * 4 and back[1]["method"] == "cmaes"

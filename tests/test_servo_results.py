@@ -17,7 +17,7 @@ from robofish_cosim.cosim.configurations import BOUNDED_COEFFICIENTS, PAPER as P
 from robofish_cosim.cosim.configurations import configuration as model_configuration
 from robofish_cosim.envs import ENV_ID_BOUNDED, ENV_ID_DEFAULT
 from robofish_cosim.errors import InputError
-from robofish_cosim.experiments.optimisation import optima
+from robofish_cosim.experiments.optimisation import constraints, optima, optima_report
 from robofish_cosim.experiments.adaptation.compare import CONTROLLER_NAMES
 from robofish_cosim.paths import SCENARIO_DIR
 from robofish_cosim.scenario import ScenarioError
@@ -144,14 +144,14 @@ def test_steady_figures_are_the_summaries_metrics():
 
 
 def test_active_constraints_name_every_bound_and_the_amplitude_order():
-    assert optima.active_constraints([20, 30, 40, 50], [10, 20, 30]) == []
-    assert optima.active_constraints([31.4, 40.2, 40.2, 60], [2.09, 25, 60]) == ["A4 = 60", "lag 3 = 60", "A2 = A3"]
-    assert optima.active_constraints([0, 0.3, 59.8, 60], [0.2, 30, 59.6]) == [
+    assert constraints.active_constraints([20, 30, 40, 50], [10, 20, 30]) == []
+    assert constraints.active_constraints([31.4, 40.2, 40.2, 60], [2.09, 25, 60]) == ["A4 = 60", "lag 3 = 60", "A2 = A3"]
+    assert constraints.active_constraints([0, 0.3, 59.8, 60], [0.2, 30, 59.6]) == [
         "A1 = 0", "A2 = 0", "A3 = 60", "A4 = 60", "lag 1 = 0", "lag 3 = 60"]  # equal on a bound: named once
 
 
 def test_bound_count_and_last_third_gain():
-    assert optima.on_bound([35, 45, 59.6, 60]) == 2 and optima.on_bound([10, 20, 30, 59.4]) == 0
+    assert constraints.on_bound([35, 45, 59.6, 60]) == 2 and constraints.on_bound([10, 20, 30, 59.4]) == 0
     assert optima.last_third_gain([1, 2, 3, 3, 3, 3]) == 0.0
     assert optima.last_third_gain([1, 1, 1, 1, 2, 5]) == 4.0
     assert math.isnan(optima.last_third_gain([1.0]))
@@ -287,9 +287,9 @@ def test_a_bounded_row_at_a_tiny_budget():
     assert all(0.0 <= s <= 1.0 for s in r["saturation_fraction"]) and max(r["thermal_equilibrium"]) > 0
     assert r["head_yaw_amplitude_deg"] > 0 and r["strouhal_number"] > 0
     assert r["long"]["net_speed"] > 0 and max(r["long"]["thermal_load"]) > max(r["thermal_load"])
-    line = optima.findings(optima.configuration("bounded"), [r])[0]
+    line = optima_report.findings(optima.configuration("bounded"), [r])[0]
     assert f"net speed {r['net_speed']:.3f} m/s" in line and f"+-{r['head_yaw_amplitude_deg']:.1f} deg" in line
-    active = optima.active_constraints(r["amplitudes_deg"], r["phase_lags_deg"])
+    active = constraints.active_constraints(r["amplitudes_deg"], r["phase_lags_deg"])
     assert ("interior (no parameter within" in line) == (not active)
     assert all(c in line for c in active)
 

@@ -56,7 +56,7 @@ def test_train_defaults_to_the_bounded_configuration_with_the_robot_protocol(tmp
                  "--quiet"]) == 0
     best = json.loads((out / "best_params.json").read_text())
     assert (best["configuration"], best["protocol"], best["reward_name"]) == ("bounded", "robot", "sustained")
-    from robofish_cosim.experiments.optimisation.optima import bound_reasons
+    from robofish_cosim.experiments.optimisation.constraints import bound_reasons
     assert best["bounds"] == bound_reasons(best["amplitudes_deg"], best["phase_lags_deg"])
     # the sustained figures of a servo-driven swim
     assert len(best["saturation_fraction"]) == 4 and len(best["thermal_equilibrium"]) == 4

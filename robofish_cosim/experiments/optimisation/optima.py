@@ -1,5 +1,6 @@
 """The DQN, PSO, CMA-ES and TPE optima of a model configuration, re-measured in steady swimming
-(studies/results.py writes docs/results.md and docs/data/results_seeds.csv with it).
+(studies/results.py writes docs/results.md and docs/data/results_seeds.csv with it: optima_report.py,
+seed_csv.py).
 
     from robofish_cosim.experiments.optimisation.optima import configuration, optimum_of
     row = optimum_of(configuration("standard"), "pso", seed=0)     # a plain, JSON-able dict
@@ -27,7 +28,7 @@ parameters from rest, `SETTLE_PERIODS` settled and `MEASURE_PERIODS` measured, n
 reading taken during the optimisation.
 
 Figures (`steady_figures`, `METRIC_KEYS`) are the summaries' metrics
-(task/metrics.py through `PikeSystem.window_metrics`, via `optimisation.steady_window`,
+(task/metrics.py through `PikeSystem.window_metrics`, via `steady.steady_window`,
 the steady swim of `robofish train` / `optimize`; keys of docs/scenarios.md): net speed,
 head yaw amplitude, Strouhal number, tail excursion, mean positive / dissipated /
 electrical power from the FMUs' running integrals, the two costs of transport and the
@@ -39,8 +40,8 @@ P_cu / P_cont (task.metrics.thermal_equilibrium, from Servo.fmu's exact step of 
 torque limit starts to fall after minutes of swimming, although a 20-period swim from a cold
 servo never sees it.  The long swim (`long_swim`)
 measures the last `LONG_MEASURE_PERIODS` (a minute) of `LONG_SWIM_PERIODS` (20 minutes) from
-rest; `sustained_verdict` holds it against issue 21's bar and `bound_reasons` says why an
-optimum sits on a constraint.
+rest; `sustained_verdict` holds it against issue 21's bar and `constraints.bound_reasons` says
+why an optimum sits on a constraint.
 """
 from __future__ import annotations
 
@@ -59,7 +60,7 @@ from ...cosim.configurations import BOUNDED, BOUNDED_COEFFICIENTS, PAPER
 from ...cosim.configurations import configuration as model_configuration
 from ...envs import ENV_ID_DEFAULT, ENV_ID_PAPER
 from ...errors import InputError
-from ...task.paper import JOINTS, MAX_DEG, PAPER_AMPLITUDES_DEG, PAPER_PHASE_LAGS_DEG
+from ...task.paper import JOINTS, PAPER_AMPLITUDES_DEG, PAPER_PHASE_LAGS_DEG
 
 METHODS = ("dqn", "pso", "cmaes", "tpe")
 METHOD_LABELS = {"dqn": "DQN", "pso": "PSO", "cmaes": "CMA-ES", "tpe": "TPE"}
@@ -80,8 +81,6 @@ LONG_KEYS = ("mean_u", "net_speed", "v_range", "head_yaw_amplitude_deg", "strouh
 SUSTAINED_GAIN_MIN = 0.15
 #: ... with no servo at its torque limit more than this fraction of that minute.
 SUSTAINED_SATURATION_MAX = 0.20
-#: An amplitude at least this close to the 60 deg bound counts as on the bound.
-BOUND_TOLERANCE_DEG = 0.5
 #: The paper's budget: 60 episodes x 30 actions; PSO gets as many objective calls.
 PAPER_EPISODES = 60
 PAPER_EPISODE_STEPS = 30
@@ -172,7 +171,7 @@ METRIC_KEYS = ("reward", "mean_u", "v_range", "net_speed", "head_yaw_amplitude_d
 
 def steady_figures(config: ModelConfiguration, amplitudes_deg: Sequence[float], phase_lags_deg: Sequence[float],
                    settle_periods: int = SETTLE_PERIODS, measure_periods: int = MEASURE_PERIODS) -> dict[str, Any]:
-    """The figures of one parameter set in a fresh steady swim (`optimisation.steady_window`,
+    """The figures of one parameter set in a fresh steady swim (`steady.steady_window`,
     `measure_periods` measured after `settle_periods`): the `METRIC_KEYS` of its window
     metrics (None where the configuration has no servo), the reached joint amplitudes and,
     with servos, the winding's thermal load at the end and at equilibrium
@@ -281,10 +280,6 @@ def last_third_gain(curve: Sequence[float]) -> float:
     return float(curve[-1] - curve[i])
 
 
-def on_bound(amplitudes_deg: Sequence[float]) -> int:
-    """How many amplitudes are on the 60 deg bound (within `BOUND_TOLERANCE_DEG`)."""
-    return int(sum(a >= MAX_DEG - BOUND_TOLERANCE_DEG for a in amplitudes_deg))
-
 
 def initial_row(config: ModelConfiguration | str) -> dict[str, Any]:
     """The paper's initial parameters in `config` (no optimisation)."""
@@ -295,342 +290,5 @@ def initial_row(config: ModelConfiguration | str) -> dict[str, Any]:
             "long": long_swim(config, PAPER_AMPLITUDES_DEG, PAPER_PHASE_LAGS_DEG)}
 
 
-# ---------------------------------------------------------------------- tables
-
-#: Per-seed CSV columns (lists: one column per joint).
-CSV_COLUMNS = ("configuration", "method", "seed", "evaluations", "search_reward", "reward", "mean_u", "net_speed",
-               "v_range", "head_yaw_amplitude_deg", "strouhal_number", "tail_excursion_body_lengths",
-               "mean_positive_power", "mean_dissipated_power", "mean_electrical_power", "cost_of_transport_mechanical",
-               "cost_of_transport_electrical", "gain_last_third", "wall_time")
-CSV_LIST_COLUMNS = {"amplitudes_deg": JOINTS, "phase_lags_deg": JOINTS - 1, "joint_amplitude_deg": JOINTS,
-                    "saturation_fraction": JOINTS, "thermal_equilibrium": JOINTS, "thermal_load": JOINTS}
-#: The long swim's columns: long_KEY (lists: long_KEY[i]).
-LONG_LIST = {"saturation_fraction": JOINTS, "thermal_load": JOINTS, "thermal_equilibrium": JOINTS,
-             "joint_amplitude_deg": JOINTS}
-#: The best reward found so far after each episode's worth of evaluations, space-separated.
-CURVE_COLUMN = "curve"
-_TEXT_COLUMNS = ("configuration", "method")
-_INT_COLUMNS = ("seed", "evaluations")
-
-
-def csv_header() -> list[str]:
-    head = list(CSV_COLUMNS[:3])
-    head += [f"{k}[{i}]" for k, n in CSV_LIST_COLUMNS.items() for i in range(1, n + 1)]
-    head += list(CSV_COLUMNS[3:])
-    for k in LONG_KEYS:
-        head += [f"long_{k}[{i}]" for i in range(1, LONG_LIST[k] + 1)] if k in LONG_LIST else [f"long_{k}"]
-    return head + [CURVE_COLUMN]
-
-
-def csv_row(r: Mapping[str, Any]) -> dict[str, Any]:
-    row = {k: r.get(k) for k in CSV_COLUMNS}
-    for k, n in CSV_LIST_COLUMNS.items():
-        vals = r.get(k) or [None] * n
-        row.update({f"{k}[{i}]": vals[i - 1] for i in range(1, n + 1)})
-    long = r.get("long") or {}
-    for k in LONG_KEYS:
-        if k in LONG_LIST:
-            vals = long.get(k) or [None] * LONG_LIST[k]
-            row.update({f"long_{k}[{i}]": vals[i - 1] for i in range(1, LONG_LIST[k] + 1)})
-        else:
-            row[f"long_{k}"] = long.get(k)
-    row[CURVE_COLUMN] = " ".join(repr(float(x)) for x in r.get("curve") or [])
-    return {k: "" if v is None else v for k, v in row.items()}
-
-
-def write_seed_csv(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path:
-    """One row per (configuration, method, seed), written atomically."""
-    from ...outputs import atomic_path
-    with atomic_path(path) as tmp:
-        with open(tmp, "w", newline="") as f:
-            w = csv.DictWriter(f, csv_header())
-            w.writeheader()
-            for r in rows:
-                w.writerow(csv_row(r))
-    return Path(path)
-
-
-def read_seed_csv(path: str | Path) -> list[dict[str, Any]]:
-    """The rows `write_seed_csv` wrote, as `optimum_of` and `initial_row` return them (an
-    empty cell: None; a column this version does not write is refused, naming the file)."""
-    with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        unknown = sorted(set(reader.fieldnames or ()) - set(csv_header()))
-        missing = sorted(set(("configuration", "method", "seed")) - set(reader.fieldnames or ()))
-        if unknown or missing:
-            raise InputError(f"{path}: columns {unknown or missing} {'unknown' if unknown else 'missing'}: expected "
-                             "the columns studies/results.py writes (regenerate the file with it)")
-        raw = list(reader)
-
-    def value(text: str, key: str):
-        if text == "":
-            return None
-        if key in _TEXT_COLUMNS:
-            return text
-        return int(text) if key in _INT_COLUMNS else float(text)
-
-    def joints(r, prefix: str, n: int):
-        vals = [r.get(f"{prefix}[{i}]", "") for i in range(1, n + 1)]
-        return None if all(v == "" for v in vals) else [float(v) for v in vals]
-    rows = []
-    for r in raw:
-        row: dict[str, Any] = {k: value(r.get(k, ""), k) for k in CSV_COLUMNS}
-        row.update({k: joints(r, k, n) for k, n in CSV_LIST_COLUMNS.items()})
-        long = {k: joints(r, f"long_{k}", LONG_LIST[k]) if k in LONG_LIST else value(r.get(f"long_{k}", ""), k)
-                for k in LONG_KEYS}
-        row["long"] = long if any(v is not None for v in long.values()) else None
-        row["curve"] = [float(x) for x in r.get(CURVE_COLUMN, "").split()]
-        rows.append(row)
-    return rows
-
-
-def _vals(rows, key):
-    return [r[key] for r in rows if r.get(key) is not None]
-
-
-def _pm(values, fmt: str) -> str:
-    """mean ± standard deviation over the seeds (ddof 1; the value alone for one seed; - for none)."""
-    values = [v for v in values if v is not None and np.isfinite(v)]
-    if not values:
-        return "-"
-    if len(values) == 1:
-        return format(values[0], fmt)
-    return f"{format(float(np.mean(values)), fmt)} ± {format(float(np.std(values, ddof=1)), fmt)}"
-
-
-def _fmt(x, fmt: str) -> str:
-    return "-" if x is None or (isinstance(x, float) and not np.isfinite(x)) else format(x, fmt)
-
-
-def _list(xs, fmt: str = ".3g") -> str:
-    return "-" if xs is None else "[" + ", ".join(format(float(x), fmt) for x in xs) + "]"
-
-
-SUMMARY_HEADER = ("method", "amplitudes (deg)", "phase lags (deg)", "amplitudes on the 60 deg bound",
-                  "mean u (m/s)", "net speed (m/s)", "range v (m/s)", "head yaw (deg)", "Strouhal number",
-                  "electrical P (W)", "positive mech. P (W)",
-                  "CoT electrical", "CoT mechanical", "saturation (max joint)", "thermal load, equilibrium (max joint)",
-                  "reward (steady)", "best-reward gain in the last third", "wall time (s)")
-SEED_HEADER = ("method", "seed", "amplitudes (deg)", "phase lags (deg)", "reached amplitudes (deg)", "mean u (m/s)",
-               "net speed (m/s)", "range v (m/s)", "head yaw (deg)", "Strouhal number", "electrical P (W)", "positive mech. P (W)", "CoT electrical",
-               "CoT mechanical", "saturation per joint", "thermal load, equilibrium (max joint)", "reward (steady)",
-               "reward (search)", "gain last third", "wall time (s)")
-
-
-def _table(header, rows) -> list[str]:
-    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)] + ["| " + " | ".join(r) + " |" for r in rows]
-
-
-def summary_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    """Mean ± sd over seeds per method of one configuration's rows."""
-    out = []
-    for method in METHODS:
-        rs = [r for r in rows if r["method"] == method]
-        if not rs:
-            continue
-        amps = " / ".join(_pm([r["amplitudes_deg"][i] for r in rs], ".0f") for i in range(JOINTS))
-        lags = " / ".join(_pm([r["phase_lags_deg"][i] for r in rs], ".0f") for i in range(JOINTS - 1))
-        bound = sum(on_bound(r["amplitudes_deg"]) for r in rs)
-        interior = sum(on_bound(r["amplitudes_deg"]) == 0 for r in rs)
-        out.append([METHOD_LABELS[method], amps, lags, f"{bound} of {JOINTS * len(rs)} (interior in {interior} of {len(rs)} seeds)",
-                    _pm(_vals(rs, "mean_u"), ".3f"), _pm(_vals(rs, "net_speed"), ".3f"), _pm(_vals(rs, "v_range"), ".3f"),
-                    _pm(_vals(rs, "head_yaw_amplitude_deg"), ".1f"), _pm(_vals(rs, "strouhal_number"), ".2f"),
-                    _pm(_vals(rs, "mean_electrical_power"), ".2f"), _pm(_vals(rs, "mean_positive_power"), ".2f"),
-                    _pm(_vals(rs, "cost_of_transport_electrical"), ".2f"),
-                    _pm(_vals(rs, "cost_of_transport_mechanical"), ".2f"),
-                    _pm([max(r["saturation_fraction"]) for r in rs if r["saturation_fraction"]], ".2f"),
-                    _pm([max(r["thermal_equilibrium"]) for r in rs if r["thermal_equilibrium"]], ".2f"),
-                    _pm(_vals(rs, "reward"), ".1f"), _pm(_vals(rs, "gain_last_third"), ".2f"),
-                    _pm(_vals(rs, "wall_time"), ".0f")])
-    return _table(SUMMARY_HEADER, out)
-
-
-def seed_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    out = []
-    for r in rows:
-        te = r.get("thermal_equilibrium")
-        out.append([METHOD_LABELS.get(r["method"], r["method"]), "-" if r["seed"] is None else str(r["seed"]),
-                    _list(r["amplitudes_deg"]), _list(r["phase_lags_deg"]), _list(r["joint_amplitude_deg"]),
-                    _fmt(r["mean_u"], ".3f"), _fmt(r["net_speed"], ".3f"), _fmt(r["v_range"], ".3f"),
-                    _fmt(r["head_yaw_amplitude_deg"], ".1f"), _fmt(r["strouhal_number"], ".2f"),
-                    _fmt(r["mean_electrical_power"], ".2f"), _fmt(r["mean_positive_power"], ".2f"),
-                    _fmt(r["cost_of_transport_electrical"], ".2f"), _fmt(r["cost_of_transport_mechanical"], ".2f"),
-                    _list(r["saturation_fraction"], ".2f"), "-" if not te else format(max(te), ".2f"),
-                    _fmt(r["reward"], ".1f"), _fmt(r["search_reward"], ".1f"), _fmt(r["gain_last_third"], ".2f"),
-                    _fmt(r["wall_time"], ".0f")])
-    return _table(SEED_HEADER, out)
-
-
-LONG_SUMMARY_HEADER = ("method", "mean u (m/s)", "net speed (m/s)", "range v (m/s)", "head yaw (deg)",
-                       "Strouhal number", "electrical P (W)",
-                       "CoT electrical", "saturation (max joint)", "thermal load (max joint)", "reward",
-                       "net speed, long / 20-period swim")
-LONG_SEED_HEADER = ("method", "seed", "reached amplitudes (deg)", "mean u (m/s)", "net speed (m/s)", "range v (m/s)",
-                    "head yaw (deg)", "Strouhal number", "electrical P (W)", "CoT electrical", "saturation per joint",
-                    "thermal load per joint", "thermal load, equilibrium (max joint)", "reward",
-                    "net speed vs the paper gait's", f"passes (>= +{SUSTAINED_GAIN_MIN:.0%}, saturation <= "
-                    f"{SUSTAINED_SATURATION_MAX:.0%})", "on a bound")
-
-
-def _long(rs, key):
-    return [r["long"][key] for r in rs if r.get("long") and r["long"].get(key) is not None]
-
-
-def long_summary_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    """Mean ± sd over seeds of the long swim (`LONG_SWIM_PERIODS`), per method."""
-    out = []
-    for method in METHODS:
-        rs = [r for r in rows if r["method"] == method and r.get("long")]
-        if not rs:
-            continue
-        ratio = [r["long"]["net_speed"] / r["net_speed"] for r in rs if r["net_speed"] > 1e-9]
-        out.append([METHOD_LABELS[method], _pm(_long(rs, "mean_u"), ".3f"), _pm(_long(rs, "net_speed"), ".3f"),
-                    _pm(_long(rs, "v_range"), ".3f"), _pm(_long(rs, "head_yaw_amplitude_deg"), ".1f"),
-                    _pm(_long(rs, "strouhal_number"), ".2f"), _pm(_long(rs, "mean_electrical_power"), ".2f"),
-                    _pm(_long(rs, "cost_of_transport_electrical"), ".2f"),
-                    _pm([max(x) for x in _long(rs, "saturation_fraction")], ".2f"),
-                    _pm([max(x) for x in _long(rs, "thermal_load")], ".2f"), _pm(_long(rs, "reward"), ".1f"),
-                    _pm(ratio, ".2f")])
-    return _table(LONG_SUMMARY_HEADER, out)
-
-
-def long_seed_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    """Per row, the long swim's figures, its net speed against the paper gait's (the row of
-    method "initial" in `rows`), whether it passes issue 21's bar, and why it is on a bound."""
-    initial = next((r for r in rows if r["method"] == "initial"), None)
-    out = []
-    for r in rows:
-        g = r.get("long")
-        if not g:
-            continue
-        v = sustained_verdict(r, initial) if r["method"] != "initial" else None
-        te = g.get("thermal_equilibrium")
-        reasons = bound_reasons(r["amplitudes_deg"], r["phase_lags_deg"])
-        out.append([METHOD_LABELS.get(r["method"], r["method"]), "-" if r["seed"] is None else str(r["seed"]),
-                    _list(g["joint_amplitude_deg"]), _fmt(g["mean_u"], ".3f"), _fmt(g["net_speed"], ".3f"),
-                    _fmt(g["v_range"], ".3f"), _fmt(g.get("head_yaw_amplitude_deg"), ".1f"),
-                    _fmt(g.get("strouhal_number"), ".2f"), _fmt(g["mean_electrical_power"], ".2f"),
-                    _fmt(g["cost_of_transport_electrical"], ".2f"), _list(g["saturation_fraction"], ".2f"),
-                    _list(g["thermal_load"], ".2f"), "-" if not te else format(max(te), ".2f"), _fmt(g["reward"], ".1f"),
-                    "-" if v is None else f"{v['gain']:+.0%}", "-" if v is None else ("yes" if v["passes"] else "no"),
-                    "; ".join(reasons) or "-"])
-    return _table(LONG_SEED_HEADER, out)
-
-
-def findings(config: ModelConfiguration, rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    """Sentences computed from one configuration's rows: where the optima lie, whether they
-    saturate the servos, whether the search was still climbing."""
-    lines = []
-    for method in METHODS:
-        rs = [r for r in rows if r["method"] == method]
-        if not rs:
-            continue
-        n_bound = [on_bound(r["amplitudes_deg"]) for r in rs]
-        interior = sum(b == 0 for b in n_bound)
-        lags = sum(any(p <= BOUND_TOLERANCE_DEG or p >= MAX_DEG - BOUND_TOLERANCE_DEG for p in r["phase_lags_deg"])
-                   for r in rs)
-        free = sum(not active_constraints(r["amplitudes_deg"], r["phase_lags_deg"]) for r in rs)
-        where = (f"an interior optimum (no amplitude within {BOUND_TOLERANCE_DEG:g} deg of 60 deg) in {interior} of "
-                 f"{len(rs)} seeds; {sum(n_bound)} of {JOINTS * len(rs)} amplitudes on the bound; a phase lag on its "
-                 f"0 or 60 deg bound in {lags} of {len(rs)} seeds; no parameter on any constraint of the search "
-                 f"space (bounds, non-decreasing amplitudes) in {free} of {len(rs)} seeds")
-        sat = [max(r["saturation_fraction"]) for r in rs if r["saturation_fraction"]]
-        sat_s = f"; the most saturated servo is at its torque limit {np.mean(sat):.0%} of the time on average" if sat else ""
-        climbing = sum(r["gain_last_third"] is not None and r["gain_last_third"] > 1.0 for r in rs)
-        initial = next((r for r in rows if r["method"] == "initial"), None)
-        verdicts = [v for v in (sustained_verdict(r, initial) for r in rs) if v is not None]
-        gains = ", ".join(f"{v['gain']:+.0%}" for v in verdicts)
-        bar = (f"; over the last minute of a {LONG_SWIM_PERIODS}-period swim {sum(v['passes'] for v in verdicts)} of "
-               f"{len(verdicts)} optima beat the paper gait's net speed by at least {SUSTAINED_GAIN_MIN:.0%} with no "
-               f"servo saturated more than {SUSTAINED_SATURATION_MAX:.0%} of the time (gain {gains})"
-               if verdicts else "")
-        longs = [r for r in rs if r.get("long") and r["net_speed"] > 1e-9]
-        long_s = (f"; after {LONG_SWIM_PERIODS} periods of swimming the net speed is {np.mean([r['long']['net_speed'] for r in longs]):.3f} m/s "
-                  f"({np.mean([r['long']['net_speed'] / r['net_speed'] for r in longs]):.0%} of the 20-period swim's)"
-                  if longs else "")
-        lines.append(f"- {METHOD_LABELS[method]} in `{config.name}`: {where}{sat_s}{long_s}{bar}; the best reward still rose by more "
-                     f"than 1 in the last third of the budget in {climbing} of {len(rs)} seeds.  {best_sentence(rs)}")
-    return lines
-
-
-def active_constraints(amplitudes_deg: Sequence[float], phase_lags_deg: Sequence[float]) -> list[str]:
-    """The constraints of the search space (task/objective.py `feasible`: every value in
-    [0, 60] deg, amplitudes non-decreasing) that a parameter set sits on, within
-    `BOUND_TOLERANCE_DEG`: "A4 = 60", "lag 1 = 0", "A2 = A3", ..."""
-    tol, out = BOUND_TOLERANCE_DEG, []
-    for label, values in (("A", amplitudes_deg), ("lag ", phase_lags_deg)):
-        for i, v in enumerate(values, 1):
-            if v >= MAX_DEG - tol:
-                out.append(f"{label}{i} = {MAX_DEG:g}")
-            elif v <= tol:
-                out.append(f"{label}{i} = 0")
-    for i in range(1, len(amplitudes_deg)):
-        a, b = amplitudes_deg[i - 1], amplitudes_deg[i]
-        if abs(b - a) <= tol and tol < a < MAX_DEG - tol:
-            out.append(f"A{i} = A{i + 1}")
-    return out
-
-
-def bound_reasons(amplitudes_deg: Sequence[float], phase_lags_deg: Sequence[float]) -> list[str]:
-    """`active_constraints` of a parameter set, each with its reason: the 60 deg bound is the
-    paper's prior knowledge on the joints' travel (a mechanical bound), 0 the lower end of
-    the search space, A_i = A_i+1 the non-decreasing amplitudes."""
-    out = []
-    for c in active_constraints(amplitudes_deg, phase_lags_deg):
-        left, _, right = c.partition(" = ")
-        if right.startswith("A"):
-            out.append(f"{c}: amplitudes {left[1:]} and {right[1:]} equal, on the prior knowledge's non-decreasing "
-                       "amplitudes (head to tail)")
-            continue
-        kind = "upper (mechanical, the prior knowledge's [0, 60] deg)" if right == f"{MAX_DEG:g}" else "lower"
-        if left.startswith("lag "):
-            out.append(f"{c}: phase lag {left[4:]} on its {right} deg {kind} bound")
-        else:
-            i = int(left[1:])
-            joint = ("head", "second", "third", "tail")[i - 1] if i <= 4 else str(i)
-            out.append(f"{c}: {joint} joint's amplitude on its {right} deg {kind} bound")
-    return out
-
-
-def best_sentence(rows: Sequence[Mapping[str, Any]]) -> str:
-    """Where the best of `rows` (highest steady reward) lies and how it swims."""
-    rs = [r for r in rows if r.get("reward") is not None]
-    if not rs:
-        return ""
-    b = max(rs, key=lambda r: r["reward"])
-    active = active_constraints(b["amplitudes_deg"], b["phase_lags_deg"])
-    where = ("interior (no parameter within {:g} deg of a bound or of the non-decreasing amplitude constraint)"
-             .format(BOUND_TOLERANCE_DEG) if not active else
-             "on the constraints " + "; ".join(bound_reasons(b["amplitudes_deg"], b["phase_lags_deg"])))
-    yaw, st = b.get("head_yaw_amplitude_deg"), b.get("strouhal_number")
-    return (f"Highest steady reward ({b['reward']:.1f}): seed {b['seed']}, A = {_list(b['amplitudes_deg'])} deg, "
-            f"lags {_list(b['phase_lags_deg'])} deg, {where}; net speed {b['net_speed']:.3f} m/s, head yaw "
-            f"{'-' if yaw is None else f'+-{yaw:.1f}'} deg, Strouhal number {_fmt(st, '.2f')}.")
-
-
-def plot_convergence(rows: Sequence[Mapping[str, Any]], png: str | Path, episode_steps: int) -> Path:
-    """Best reward so far against evaluations, per configuration (colour) and method (panel), every seed."""
-    from ...figures import pyplot, write_figure
-    plt = pyplot()
-    configs = list(dict.fromkeys(r["configuration"] for r in rows if r["method"] in METHODS and r.get("curve")))
-    methods = [m for m in METHODS if any(r["method"] == m and r.get("curve") for r in rows)] or list(METHODS[:1])
-    fig, axes = plt.subplots(1, len(methods), figsize=(5.5 * len(methods), 4), sharey=True, squeeze=False)
-    axes = axes[0]
-    colours = dict(zip(configs, plt.rcParams["axes.prop_cycle"].by_key()["color"]))
-    for ax, method in zip(axes, methods):
-        for c in configs:
-            for k, r in enumerate(x for x in rows if x["method"] == method and x["configuration"] == c and x.get("curve")):
-                step = r["evaluations"] / len(r["curve"]) if r.get("evaluations") else episode_steps
-                n = step * (1 + np.arange(len(r["curve"])))
-                ax.plot(n, r["curve"], color=colours[c], lw=0.9, alpha=0.8, label=c if k == 0 else None)
-        ax.set_title(f"{METHOD_LABELS[method]}: best reward so far, every seed", fontsize=9)
-        ax.set_xlabel("evaluations (env steps / objective calls)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-    axes[0].set_ylabel("reward (the configuration's: eq. 14 or sustained)")
-    return write_figure(fig, png, dpi=100)
-
-
-__all__ = ["Budget", "CONFIGURATIONS", "DEFAULT_CONFIGURATIONS", "ModelConfiguration", "configuration", "findings",
-           "active_constraints", "bound_reasons", "sustained_verdict", "initial_row", "long_seed_table", "long_summary_table", "long_swim", "optimum_of", "plot_convergence",
-           "read_seed_csv", "seed_table", "steady_figures", "summary_table", "write_seed_csv"]
+__all__ = ["Budget", "CONFIGURATIONS", "DEFAULT_CONFIGURATIONS", "ModelConfiguration", "configuration",
+           "sustained_verdict", "initial_row", "long_swim", "optimum_of", "steady_figures"]

@@ -91,7 +91,7 @@ def optimize_command(args) -> int:
                          "(DQN is `robofish train`)")
     from tqdm import tqdm
     from agents.pso import write_history_csv
-    from .optima import bound_reasons
+    from .constraints import bound_reasons
     label = OPTIMIZE_METHODS[method]
     out = Path(args.out) if args.out is not None else Path(f"out/{method}")
     budget = args.budget

@@ -32,7 +32,7 @@ def train_one(out: Path, seed: int, episodes: int, kw: dict[str, Any], progress:
         result = train(make_env_fn(env_id_of(kw), **kw), cfg, out)
         # train's record (parameters, its reward, initial, seed, episodes) with the steady figures
         best = steady_record(json.loads(result.files["best_params"].read_text()), kw)
-        from .optima import bound_reasons
+        from .constraints import bound_reasons
         best.update(env_settings(kw), bounds=bound_reasons(best["amplitudes_deg"], best["phase_lags_deg"]))
         write_json(out / "best_params.json", best)
         plot_training_curve(result.files["csv"], out / "training_curve.png")
