@@ -45,7 +45,7 @@ def compare_phases(job: tuple) -> list[dict]:
 
 
 def comparison_rows(agents: Path, seeds, executor) -> None:
-    from robofish_cosim.experiments.batch.execution import map_jobs
+    from robofish_cosim.experiments.execution.executor import map_jobs
     jobs = [(name, seed, str(agents)) for name in SCENARIOS for seed in seeds]
     phases = dict(zip(((n, s) for n, s, _ in jobs), map_jobs(compare_phases, jobs, executor)))
     print("| scenario | seed | phase | controller | mean reward | mean u | range v | recovery (s) |")
@@ -96,7 +96,7 @@ def references(agents: Path, seeds, budget: int = 600) -> None:
     """PSO optimum of the steady condition before and under each steady disturbance."""
     from agents.pso import optimize
     from robofish_cosim.envs import PikeNCPGEnv
-    from robofish_cosim.experiments.optimisation.optimisation import pso_objective
+    from robofish_cosim.experiments.optimisation.optimize import pso_objective
     from robofish_cosim.scenario import load_scenario, parse_scenario
     conditions = {
         "calm": [],
@@ -138,11 +138,11 @@ if __name__ == "__main__":
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--part", choices=["all", "compare", "ablation", "references"], default="all")
     ap.add_argument("--workers", type=int, default=1,
-                    help="the comparisons on this many local worker processes (experiments/batch/execution.py)")
+                    help="the comparisons on this many local worker processes (experiments/execution/executor.py)")
     ap.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
                     help="the comparisons on Ray (a local Ray, or a cluster's address)")
     a = ap.parse_args()
-    from robofish_cosim.experiments.batch.execution import executor_for
+    from robofish_cosim.experiments.execution.executor import executor_for
     executor = executor_for(a.workers, a.ray)
     if a.part in ("all", "references"):
         references(a.agents, a.seeds)

@@ -1,4 +1,4 @@
-"""The execution layer (experiments/batch/execution.py) and what runs on it besides sweeps: PSO's
+"""The execution layer (experiments/execution/executor.py) and what runs on it besides sweeps: PSO's
 swarm evaluated as batches, `robofish train --seeds`."""
 from __future__ import annotations
 
@@ -10,8 +10,10 @@ import pytest
 
 from agents.pso import optimize
 from robofish_cosim.cli import main as cli
-from robofish_cosim.experiments.batch.execution import Executor, Workers, map_jobs, run_jobs, worker_identity
-from robofish_cosim.experiments.optimisation.optimisation import parse_seeds, pso_evaluation
+from robofish_cosim.experiments.execution.executor import Executor, Workers, map_jobs, run_jobs
+from robofish_cosim.experiments.execution.worker_process import worker_identity
+from robofish_cosim.experiments.optimisation.optimize import pso_evaluation
+from robofish_cosim.experiments.optimisation.train import parse_seeds
 from robofish_cosim.errors import InputError
 
 
@@ -53,7 +55,7 @@ def test_a_worker_keeps_its_env_across_batches():
 
 def test_pso_on_workers_gives_the_serial_history():
     from robofish_cosim.envs import PikeNCPGEnv
-    from robofish_cosim.experiments.optimisation.optimisation import pso_objective
+    from robofish_cosim.experiments.optimisation.optimize import pso_objective
     env = PikeNCPGEnv()
     try:
         serial = optimize(pso_objective(env), budget=13, seed=5, n_particles=4)
@@ -113,7 +115,7 @@ def test_without_pdeathsig_a_worker_watches_its_parent(tmp_path):
     import time
     from cli_process import alive
     from robofish_cosim.paths import ROOT
-    child = ("import os, threading, time; from robofish_cosim.experiments.batch import execution as e; "
+    child = ("import os, threading, time; from robofish_cosim.experiments.execution import worker_process as e; "
              "e.PARENT_WATCH_SECONDS = 0.05; "
              "threading.Thread(target=e._watch_parent, args=(os.getppid(),), daemon=True).start(); "
              "print(os.getpid(), flush=True); time.sleep(60)")

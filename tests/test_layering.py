@@ -1,5 +1,6 @@
 """The package's layers, checked on the source: an AST scan of every import of every module of
-`robofish_cosim/` and `agents/`, module-level and inside functions alike.
+`robofish_cosim/`, `agents/`, `fmu_build/` and `studies/`, module-level and inside functions alike
+(docs/architecture.md draws them).
 
     task/         the paper's task without FMUs (constants, objective, CPG command, metrics): numpy only
     cosim/        the co-simulation core (FMU, master, pike + N-CPG system): task, paths
@@ -7,9 +8,16 @@
     io/           traces, SSP export: task, cosim, paths
     envs/         the Gymnasium env: task, cosim, scenario, paths
     agents/       DQN, PSO (generic, outside the package): task and the leaves
-    experiments/, figures/   anything below them (and each other); never cli
+    figures/      plots from arrays and traces: anything below them
+    experiments/  what a user does, in rooms (ROOMS: which room may import which): anything
+                  below, figures, the FMU build
     cli/          the `robofish` command, one package (its modules import each other): anything;
                   nothing outside it imports it
+    fmu_build/    building the FMUs: nothing of the package
+    studies/      the scripts behind docs/: anything but cli; nothing imports them
+
+No two modules import each other, directly or round a loop; no module is over
+MAX_MODULE_LINES lines or without an opening docstring.
 
 `paths` (where files are), `errors` (the input-error types) and `outputs` (atomic writes, the
 locked output folder) are leaves: they import nothing of the package but each other, and are
@@ -34,11 +42,13 @@ ALLOWED: dict[str, set[str]] = {
     "io": {"task", "cosim"} | LEAVES,
     "envs": {"task", "cosim", "scenario"} | LEAVES,
     "agents": {"task"} | LEAVES,
-    "experiments": BELOW_TOP | {"figures"},
+    "experiments": BELOW_TOP | {"figures", "fmu_build"},
     "figures": BELOW_TOP,
     **{leaf: LEAVES for leaf in LEAVES},
     "root": {"envs"},
-    "cli": BELOW_TOP | {"experiments", "figures"},
+    "cli": BELOW_TOP | {"experiments", "figures", "fmu_build"},
+    "fmu_build": set(),
+    "studies": BELOW_TOP | {"experiments", "figures", "fmu_build"},
 }
 OPEN = {"root"}  # importable from every layer
 
@@ -53,8 +63,8 @@ def module_name(path: Path) -> str:
 def layer_of(module: str) -> str | None:
     """The layer of a module of the project, None for anything else (stdlib, third party)."""
     parts = module.split(".")
-    if parts[0] == "agents":
-        return "agents"
+    if parts[0] in ("agents", "fmu_build", "studies"):
+        return parts[0]
     if parts[0] != PACKAGE:
         return None
     return parts[1] if len(parts) > 1 else "root"
@@ -101,7 +111,7 @@ def violations_in(path: Path, source: str | None = None) -> list[str]:
 
 
 def project_modules() -> list[Path]:
-    return sorted((ROOT / PACKAGE).rglob("*.py")) + sorted((ROOT / "agents").rglob("*.py"))
+    return [p for top in (PACKAGE, "agents", "fmu_build", "studies") for p in sorted((ROOT / top).rglob("*.py"))]
 
 
 def test_every_module_keeps_to_its_layer():
@@ -126,6 +136,18 @@ def test_the_scan_sees_every_module_and_function_level_imports():
     # task may import nothing of the package but itself
     assert violations_in(ROOT / PACKAGE / "task" / "fake.py", "from ..cosim import fish\nfrom . import paper\n") == [
         f"{PACKAGE}/task/fake.py:1: task imports robofish_cosim.cosim.fish (cosim)"]
+
+
+def test_the_build_and_the_studies_are_layers_too():
+    names = {module_name(p) for p in project_modules()}
+    assert {"fmu_build.schema", "studies.results"} <= names
+    assert violations_in(ROOT / "fmu_build" / "fake.py", "from robofish_cosim.paths import ROOT\n") == [
+        "fmu_build/fake.py:1: fmu_build imports robofish_cosim.paths (paths)"]
+    assert violations_in(ROOT / PACKAGE / "experiments" / "fake.py", "def f():\n    import studies.results\n") == [
+        f"{PACKAGE}/experiments/fake.py:2: experiments imports studies.results (studies)"]
+    assert violations_in(ROOT / "studies" / "fake.py", "from robofish_cosim.experiments.single_run import run\n"
+                         "from robofish_cosim.cli import main\n") == [
+        "studies/fake.py:2: studies imports robofish_cosim.cli (cli)"]
 
 
 def test_nothing_imports_cli():
@@ -171,3 +193,127 @@ def test_every_import_of_the_project_names_what_exists():
                 missing += [f"{p.relative_to(ROOT)}:{node.lineno}: {target} has no {a.name}" for a in node.names
                             if a.name != "*" and not hasattr(mod, a.name) and not _is_module(f"{target}.{a.name}")]
     assert not missing, "imports of what does not exist:\n" + "\n".join(missing)
+
+
+# ---------------------------------------------------------------- rooms, loops and module size
+
+#: experiments/ is one floor of rooms; a room may import the rooms named here (and nothing else
+#: of experiments/ but itself): the execution layer at the bottom, batches of runs at the top.
+ROOMS: dict[str, set[str]] = {
+    "execution": set(),
+    "single_run": {"execution"},
+    "optimisation": {"execution"},
+    "cpg_tools": set(),
+    "servo_identification": set(),
+    "export": set(),
+    "adaptation": {"execution", "single_run"},
+    "batch": {"execution", "single_run", "optimisation"},
+}
+#: The longest a module may be (lines, docstring included): past it a module holds more than one job.
+MAX_MODULE_LINES = 400
+
+
+def room_of(module: str) -> str | None:
+    parts = module.split(".")
+    return parts[2] if parts[:2] == [PACKAGE, "experiments"] and len(parts) > 2 else None
+
+
+def room_violations_in(path: Path, source: str | None = None) -> list[str]:
+    module = module_name(path)
+    room = room_of(module)
+    if room is None:
+        return []
+    assert room in ROOMS, f"{path.relative_to(ROOT)}: experiments/{room}/ is in no room; add it to ROOMS"
+    text = path.read_text() if source is None else source
+    found = []
+    for line, target in sorted(set(imported_modules(text, module, path.name == "__init__.py"))):
+        other = room_of(target)
+        if other is not None and other != room and other not in ROOMS[room]:
+            found.append(f"{path.relative_to(ROOT)}:{line}: experiments/{room} imports {target} (experiments/{other})")
+    return found
+
+
+def test_every_experiment_keeps_to_its_room():
+    found = [v for p in project_modules() for v in room_violations_in(p)]
+    assert not found, "room violations:\n" + "\n".join(found)
+    # a made-up execution module importing a sweep: reported
+    fake = ROOT / PACKAGE / "experiments" / "execution" / "fake.py"
+    assert room_violations_in(fake, "def f():\n    from ..batch import sweep\n") == [
+        f"{PACKAGE}/experiments/execution/fake.py:2: experiments/execution imports "
+        f"{PACKAGE}.experiments.batch.sweep (experiments/batch)"]
+
+
+def import_graph(sources: dict[str, tuple[str, bool]]) -> dict[str, set[str]]:
+    """module -> the project's modules it imports (module level and inside functions alike);
+    `sources` maps a module to (its source, whether it is a package's __init__)."""
+    graph = {}
+    for module, (text, is_package) in sources.items():
+        targets = {t for _line, t in imported_modules(text, module, is_package)}
+        # `import a.b.c` also runs a and a.b: only the named module counts as the edge
+        graph[module] = {t for t in targets if t in sources and t != module}
+    return graph
+
+
+def import_loops(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    loops: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                loops.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return sorted(loops)
+
+
+def test_no_two_modules_import_each_other():
+    sources = {module_name(p): (p.read_text(), p.name == "__init__.py") for p in project_modules()}
+    loops = import_loops(import_graph(sources))
+    assert not loops, "import loops (each line: modules that import each other, directly or round a loop):\n" + \
+        "\n".join(" <-> ".join(c) for c in loops)
+
+
+def test_the_loop_check_finds_a_loop_through_a_function_level_import():
+    a, b, d = (f"{PACKAGE}.scenario.{m}" for m in "abd")
+    sources = {a: ("from .b import x\n", False), b: ("def f():\n    from .a import y\n", False),
+               d: ("from .a import z\n", False)}
+    assert import_loops(import_graph(sources)) == [[a, b]]
+    sources[b] = ("import numpy\n", False)
+    assert import_loops(import_graph(sources)) == []
+
+
+def test_every_module_has_one_job_and_at_most_400_lines():
+    """Each module opens with a docstring saying what it is for, and is short enough to hold one job."""
+    long, silent = [], []
+    for p in project_modules():
+        text = p.read_text()
+        n = text.count("\n") + (0 if text.endswith("\n") or not text else 1)
+        if n > MAX_MODULE_LINES:
+            long.append(f"{p.relative_to(ROOT)}: {n} lines")
+        if text.strip() and not ast.get_docstring(ast.parse(text)):
+            silent.append(str(p.relative_to(ROOT)))
+    assert not long, f"modules over {MAX_MODULE_LINES} lines (split them by job):\n" + "\n".join(long)
+    assert not silent, "modules without an opening docstring:\n" + "\n".join(silent)

@@ -20,7 +20,7 @@ from fmu_files import private_tempdir
 from robofish_cosim.envs import PikeNCPGEnv
 from robofish_cosim.cosim.fmu import FMU
 from robofish_cosim.cosim.fmu_errors import FMUError
-from robofish_cosim.cosim.master import MasterError
+from robofish_cosim.cosim.plan import MasterError
 from robofish_cosim.paths import fmu_path
 from robofish_cosim.cosim.fish import PikeSystem
 

@@ -10,7 +10,8 @@ from fmpy.fmi2 import FMU2Slave
 
 from robofish_cosim.cosim.fmu import FMU
 from robofish_cosim.cosim.fmu_errors import FMUError
-from robofish_cosim.cosim.master import Master, MasterError
+from robofish_cosim.cosim.master import Master
+from robofish_cosim.cosim.plan import MasterError
 from robofish_cosim.paths import fmu_path
 from robofish_cosim.cosim.fish import PikeSystem
 from robofish_cosim.cosim.system import JOINT_SIGNALS

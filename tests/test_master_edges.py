@@ -8,7 +8,8 @@ import json
 import pytest
 
 from robofish_cosim.cosim.fmu import FMU
-from robofish_cosim.cosim.master import Master, MasterError
+from robofish_cosim.cosim.master import Master
+from robofish_cosim.cosim.plan import MasterError
 from robofish_cosim.experiments.single_run.run import run_scenario
 from robofish_cosim.scenario import parse_scenario
 from testfmus import typed_fmu

@@ -21,8 +21,9 @@ from fmu_build.compile import compile_command
 from fmu_build.scaffold import TEMPLATE_FILES, ScaffoldError, new_fmu
 from fmu_build.scaffold import main as new_fmu_main
 from robofish_cosim.cli import main as robofish
-from robofish_cosim.cosim.fmu import FMU, FMUError
-from robofish_cosim.io.trace import read_trace
+from robofish_cosim.cosim.fmu import FMU
+from robofish_cosim.cosim.fmu_errors import FMUError
+from robofish_cosim.io.trace_reader import read_trace
 
 NAME = "LowPass"
 

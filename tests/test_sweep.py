@@ -16,7 +16,7 @@ import pytest
 from cli_process import alive, children, interrupt_when_recorded, reaches_eof, start_verb, wait_recorded
 from robofish_cosim.cli import main as cli
 from robofish_cosim.cosim.fish import PikeSystem
-from robofish_cosim.experiments.batch.execution import Executor
+from robofish_cosim.experiments.execution.executor import Executor
 from robofish_cosim.experiments.single_run.run import run_scenario
 from robofish_cosim.experiments.batch.sweep import metric_unit, metric_values, run_sweep
 from robofish_cosim.experiments.batch.sweep_file import load_sweep

@@ -14,7 +14,7 @@ import pytest
 
 from cli_process import interrupt_when_recorded
 from robofish_cosim.cli import main as cli
-from robofish_cosim.experiments.batch.execution import Executor
+from robofish_cosim.experiments.execution.executor import Executor
 from robofish_cosim.paths import ROOT
 from robofish_cosim.scenario import ScenarioError
 

@@ -9,7 +9,7 @@ from .arguments import _execution_arguments, _workers
 
 def executor_from(args):
     """--workers N / --ray [ADDRESS] as an execution.Executor (Ray checked to be installed)."""
-    from ..experiments.batch.execution import executor_for
+    from ..experiments.execution.executor import executor_for
     return executor_for(args.workers, args.ray)
 
 

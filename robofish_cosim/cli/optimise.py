@@ -43,7 +43,7 @@ def add_parsers(sub) -> None:
                         "fields (--episodes and --seed win over the file's)")
     _execution_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_lazy("experiments.optimisation.optimisation", "train_command"))
+    p.set_defaults(func=_lazy("experiments.optimisation.train", "train_command"))
 
     p = sub.add_parser("optimize", help="optimise the N-CPG with PSO, CMA-ES or TPE on the env's objective")
     p.add_argument("--method", default="pso", choices=["pso", "cmaes", "tpe"],
@@ -57,4 +57,4 @@ def add_parsers(sub) -> None:
     _configuration_arguments(p)
     _execution_arguments(p, default_workers="1: evaluate the swarm in this process")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_lazy("experiments.optimisation.optimisation", "optimize_command"))
+    p.set_defaults(func=_lazy("experiments.optimisation.optimize", "optimize_command"))

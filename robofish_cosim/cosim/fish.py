@@ -33,7 +33,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .master import GAUSS_SEIDEL
+from .plan import GAUSS_SEIDEL
 from .snapshot import Snapshot
 from .system import CPG_INPUTS, CURRENT_INPUTS, PIKE_NCPG, SystemDescription
 from ..task.command import CPGCommand, cpg_inputs

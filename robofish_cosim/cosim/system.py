@@ -23,7 +23,8 @@ from ..paths import fmu_path
 from ..task.paper import JOINTS
 from .fmu import FMU
 from .model_description import check_role
-from .master import GAUSS_SEIDEL, Master
+from .master import Master
+from .plan import GAUSS_SEIDEL
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,5 @@
 """`robofish sweep SWEEP.toml`: run every point of a sweep file (experiments/batch/sweep_file.py) on
-the execution layer (experiments/batch/execution.py) and gather one table.
+the execution layer (experiments/execution/executor.py) and gather one table.
 
 The output folder (locked for the sweep, outputs.OutputFolder):
 
@@ -34,8 +34,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ...outputs import OutputFolder, write_csv, write_json
-from .execution import Executor, Workers, run_jobs
-from ..single_run.interrupts import SigintGuard
+from ..execution.executor import Executor, Workers, run_jobs
+from ..execution.interrupts import SigintGuard
 from .sweep_file import Sweep, load_sweep
 
 SWEEP_OUTPUTS = ("sweep.json", "table.csv")
@@ -68,7 +68,7 @@ def run_point(job: PointJob) -> dict:
     """Run one point in a worker (reusing the worker's system for the same configuration);
     returns the run's status, error and summary.  Raises if the run could not start."""
     from ...scenario import parse_scenario
-    from .execution import drop_worker_resource, worker_resource
+    from ..execution.worker_process import drop_worker_resource, worker_resource
     from ..single_run.run import run_scenario, system_key
     sc = parse_scenario(job.doc, job.source, Path(job.base_dir))
     key = ("PikeSystem",) + system_key(sc)

@@ -1,5 +1,5 @@
 """`robofish tune TUNE.toml`: a hyperparameter search for DQN (experiments/batch/tune_file.py) with
-Optuna's samplers, its trials run on the execution layer (experiments/batch/execution.py: this
+Optuna's samplers, its trials run on the execution layer (experiments/execution/executor.py: this
 process, local worker processes or Ray).
 
 A trial trains DQN once per seed of the file with the trial's DQNConfig (in the file's
@@ -47,13 +47,13 @@ from typing import Any
 from agents.tpe import OPTUNA_MISSING, require_optuna  # noqa: F401  (the one check that Optuna is there)
 from ...errors import InputError
 from ...outputs import OutputFolder, write_csv, write_json
-from .execution import Executor, Workers
-from ..single_run.interrupts import SigintGuard
+from ..execution.executor import Executor, Workers
+from ..execution.interrupts import SigintGuard
 from .sweep import RecordLog
 from .tune_file import TuneSpec, load_tune
 
 TUNE_OUTPUTS = ("tune.json", "trials.csv", "best_config.json")
-#: the steady figures kept of each training (optimisation.STEADY_KEYS) and their units
+#: the steady figures kept of each training (optimisation/steady.py, STEADY_KEYS) and their units
 FIGURES = {"reward": "1", "mean_u": "m/s", "net_speed": "m/s", "mean_power": "W", "cost_of_transport": "1"}
 
 
@@ -82,7 +82,8 @@ def run_trial(job: TrialJob) -> dict:
     training fails or the objective is not a finite number."""
     import torch
     from agents.dqn import DQNConfig, make_env_fn, train
-    from ..optimisation.optimisation import env_id_of, env_settings, steady_record
+    from ..optimisation.env_options import env_id_of, env_settings
+    from ..optimisation.steady import steady_record
     torch.set_num_threads(1)  # the workers share the CPUs
     per_seed = []
     for s in job.seeds:
