@@ -21,14 +21,20 @@ OUT = Path(__file__).resolve().parent.parent / "docs" / "foxglove_layout.json"
 
 JOINT_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728")
 # panel id -> (title, y-axis unit, [(message path, legend label[, {PlotSeries options}])]); a path is
-# TOPIC.FIELD[index].  The joints: the pike's own angles, the N-CPG's command dashed in the same colour
+# TOPIC.FIELD[index].  The joints: the pike's own angles, the N-CPG's command dashed in the same colour.
+# Index bases: Foxglove's message paths index a message's arrays from 0 (joint_angle[0] is joint 1),
+# the FMI variables, the CSV of `robofish trace csv`, the scenarios and the plots number the joints
+# from 1 (joint_angle[1]); the trace's schemas hold arrays, so the paths cannot say [1]: the legends
+# and the panel title say which joint a path is (docs/foxglove.md, "Index bases")
 PLOTS = {
     "Plot!speeds": ("Head velocity, head frame (m/s)", "m/s",
                     [("/signals.u", "u (forward)"), ("/signals.v", "v (lateral)")]),
     "Plot!power": ("Motor power (W)", "W", [("/signals.power", "power")]),
-    "Plot!joints": ("Joint angles (rad): the pike's, the command dashed", "rad",
-                    [(f"/signals.joint_angle[{i}]", f"joint {i + 1}", {"color": JOINT_COLORS[i]}) for i in range(4)]
-                    + [(f"/signals.theta[{i}]", f"command {i + 1}", {"color": JOINT_COLORS[i], "line_style": "dashed"})
+    "Plot!joints": ("Joint angles (rad): the pike's, the command dashed; path [0] = joint 1", "rad",
+                    [(f"/signals.joint_angle[{i}]", f"joint {i + 1} ([{i}])", {"color": JOINT_COLORS[i]})
+                     for i in range(4)]
+                    + [(f"/signals.theta[{i}]", f"command {i + 1} ([{i}])",
+                        {"color": JOINT_COLORS[i], "line_style": "dashed"})
                        for i in range(4)]),
 }
 SCENE_TOPICS = ("/scene/body", "/scene/trail", "/scene/current")

@@ -1,4 +1,6 @@
-"""PNG plots of a run (from arrays, or from a trace): trajectory, speeds, current, power.
+"""PNG plots of a run (from arrays, or from a trace): trajectory, speeds, current, power, joint
+angles and, with servos, the servo panel (`servo_panel`); the phases' events labelled on every
+time axis (`phase_marks`).
 
 Each file is written under a temporary name and renamed when complete (`figures.write_figure`)."""
 from __future__ import annotations
@@ -8,6 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from . import write_figure
+from .phase_marks import PhaseMarks, draw_phase_marks, phase_marks
+from .servo_panel import SERVO_AXES, SERVO_SIGNALS, draw_servo_axes, has_servos
 
 
 def _plt():
@@ -33,12 +37,13 @@ def robust_limits(t: np.ndarray, y: np.ndarray, skip: float = 1.0, margin: float
 
 def write_run_plots(out_dir: Path, t: np.ndarray, sig: dict[str, np.ndarray], title: str = "",
                     boundaries: list[float] = (), first_period: float = 1.0,
-                    theta_label: str = "joint angle") -> list[Path]:
-    """`sig` holds x, y, u, v, power, current_x, current_y, theta (n x 4: the pike's own joint
-    angles) over times t, and optionally command (n x 4: the N-CPG's commanded angles,
-    drawn dashed beside them, so that a servo's tracking error shows) and com_x, com_y;
-    `theta_label`: what theta is, on the joints' axis.  The power axis shows the 1st to
-    99th percentile after `first_period` seconds (s)."""
+                    theta_label: str = "joint angle", marks: PhaseMarks = PhaseMarks()) -> list[Path]:
+    """trajectory.png and signals.png (`signals_figure`) under out_dir.  `sig` holds x, y, u, v,
+    power, current_x, current_y, theta (n x 4: the pike's own joint angles) over times t, and
+    optionally command (n x 4: the N-CPG's commanded angles, drawn dashed beside them, so that a
+    servo's tracking error shows), com_x, com_y, and (a run with servos) saturation, thermal_load,
+    electrical_power (each n x 4: the servo panel).  `marks`: the run's events, labelled
+    (`phase_marks`); `boundaries`: more times with an unlabelled line."""
     plt = _plt()
     out_dir = Path(out_dir)
     paths = []
@@ -54,9 +59,18 @@ def write_run_plots(out_dir: Path, t: np.ndarray, sig: dict[str, np.ndarray], ti
     ax.set_title(f"{title}: trajectory")
     ax.legend(loc="best", fontsize=8)
     paths.append(write_figure(fig, out_dir / "trajectory.png", dpi=120))
+    paths.append(write_figure(signals_figure(t, sig, title, boundaries, first_period, theta_label, marks),
+                              out_dir / "signals.png", dpi=120))
+    return paths
 
-    n = 4 if "theta" in sig else 3
-    fig, axes = plt.subplots(n, 1, figsize=(8, 2.2 * n), sharex=True)
+
+def signals_figure(t: np.ndarray, sig: dict[str, np.ndarray], title: str = "", boundaries=(),
+                   first_period: float = 1.0, theta_label: str = "joint angle", marks: PhaseMarks = PhaseMarks()):
+    """The signals over time, one axis each (see `write_run_plots`), as a matplotlib Figure.  The
+    power axis shows the 1st to 99th percentile after `first_period` seconds (s)."""
+    plt = _plt()
+    n = (4 if "theta" in sig else 3) + (SERVO_AXES if has_servos(sig) else 0)
+    fig, axes = plt.subplots(n, 1, figsize=(8, 2.0 * n + 0.6), sharex=True)
     axes[0].plot(t, sig["u"], lw=0.8, label="u (forward)")
     axes[0].plot(t, sig["v"], lw=0.8, label="v (lateral)")
     axes[0].set_ylabel("head velocity (m/s)")
@@ -70,7 +84,7 @@ def write_run_plots(out_dir: Path, t: np.ndarray, sig: dict[str, np.ndarray], ti
         axes[2].set_ylabel("power (W)\n(axis: 1st-99th pct.\nafter the 1st period)", fontsize=8)
     else:
         axes[2].set_ylabel("power (W)")
-    if n == 4:
+    if "theta" in sig:
         for j in range(sig["theta"].shape[1]):
             axes[3].plot(t, np.rad2deg(sig["theta"][:, j]), lw=0.6, color=f"C{j}", label=f"joint {j + 1}")
         if "command" in sig:
@@ -78,20 +92,43 @@ def write_run_plots(out_dir: Path, t: np.ndarray, sig: dict[str, np.ndarray], ti
                 axes[3].plot(t, np.rad2deg(sig["command"][:, j]), lw=0.6, ls="--", color=f"C{j}", alpha=0.7,
                              label="command (dashed)" if j == 0 else None)
         axes[3].set_ylabel(f"{theta_label} (deg)")
+    if has_servos(sig):
+        servo_axes = axes[n - SERVO_AXES:]
+        draw_servo_axes(servo_axes, t, sig)
+        power = np.asarray(sig["electrical_power"], float)
+        lim = robust_limits(np.repeat(t, power.shape[1]), power.ravel(), first_period)
+        if lim is not None:  # the start-up spike, as on the motor power's axis
+            servo_axes[2].set_ylim(*lim)
+    draw_phase_marks(axes, marks, boundaries)
     for a in axes:
-        for b in boundaries:
-            a.axvline(b, color="k", lw=0.5, ls=":")
         a.legend(loc="upper right", fontsize=7, ncol=4)
     axes[-1].set_xlabel("t (s)")
-    axes[0].set_title(f"{title}: speeds, current, power")
-    paths.append(write_figure(fig, out_dir / "signals.png", dpi=120))
-    return paths
+    axes[0].set_title(f"{title}: speeds, current, power" + (", servos" if has_servos(sig) else "")
+                      + ("\ndotted: events, grey: a disturbance ramping in or out" if marks else ""), fontsize=10)
+    return fig
+
+
+def trace_marks(tr, note=None) -> PhaseMarks:
+    """The events of a traced run, from the scenario settings in its metadata; none (and
+    `note(text)` told why) when they are missing or unreadable."""
+    import json
+    text = tr.metadata.get("scenario", {}).get("settings")
+    if text is None:
+        return PhaseMarks()
+    try:
+        return phase_marks(json.loads(text))
+    except (ValueError, TypeError, AttributeError, KeyError) as e:
+        if note is not None:
+            note(f"{tr.path}: metadata scenario.settings is unreadable ({type(e).__name__}: {e}): "
+                 "the plots show no events")
+        return PhaseMarks()
 
 
 def plot_trace(path: str | Path, out_dir: str | Path, note=None) -> list[Path]:
-    """Plots of a trace file (robofish trace plot): the joint angles are the pike's own with
-    the N-CPG's command dashed beside them; a trace without the pike's (`note(text)` is
-    told once) shows the command alone."""
+    """Plots of a trace file (robofish trace plot), the same as the run's: the joint angles are
+    the pike's own with the N-CPG's command dashed beside them (a trace without the pike's,
+    `note(text)` is told once, shows the command alone), the servo panel when the trace has
+    the /servo group, the events from the scenario settings in its metadata."""
     from ..io.trace_reader import read_trace
     from .animate import COMMAND_FALLBACK, drawn_joint_angles
     tr = read_trace(path)
@@ -104,8 +141,12 @@ def plot_trace(path: str | Path, out_dir: str | Path, note=None) -> list[Path]:
         sig["command"] = joints["theta"]
     elif note is not None:
         note(COMMAND_FALLBACK.format(path=path))
+    if "/servo" in tr.topics():
+        servo = tr.table("/servo")
+        sig.update({k: servo[k] for k in SERVO_SIGNALS})
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     name = tr.metadata.get("scenario", {}).get("name", Path(path).stem)
     return write_run_plots(out, head["t"], sig, name,
-                           theta_label="joint angle" if source == "pike" else "commanded joint angle")
+                           theta_label="joint angle" if source == "pike" else "commanded joint angle",
+                           marks=trace_marks(tr, note))

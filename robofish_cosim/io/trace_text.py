@@ -50,7 +50,9 @@ def format_number(x) -> str:
 
 def to_csv(path: str | Path, topic: str, out=None) -> int:
     """Write one topic as CSV (array fields expand to name[1], name[2], ...; each column
-    named with its unit, e.g. `theta[1] (rad)`); returns rows."""
+    named with its unit, e.g. `theta[1] (rad)`); returns rows.  The columns number from 1,
+    as the FMI variables do (ncpg.theta[1]); Foxglove's message paths into the same array
+    count from 0 (/signals.theta[0] is this theta[1]: docs/foxglove.md, "Index bases")."""
     import csv
     import sys
     tr = read_trace(path)
