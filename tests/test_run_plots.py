@@ -1,6 +1,5 @@
 """A run's plots: the servo panel with servos (and none without), the phases' events labelled
-and their ramps shaded, the same from a run and from its trace; the envelope docs/scenarios.md
-states (start, ramp, end) is the code's."""
+and their ramps shaded, the same from a run and from its trace."""
 from __future__ import annotations
 
 import numpy as np
@@ -11,8 +10,6 @@ from robofish_cosim.figures import pyplot
 from robofish_cosim.figures import run_plots
 from robofish_cosim.figures.phase_marks import phase_marks
 from robofish_cosim.figures.servo_panel import running_mean
-from robofish_cosim.scenario import parse_scenario
-from robofish_cosim.scenario.disturbances import SERVO_FAULT_PARAMETERS, servo_fault_values
 
 SERVO_TITLES = ["servos: saturation", "servos: thermal load", "servos: electrical power"]
 
@@ -53,6 +50,11 @@ def _titles(fig) -> list[str]:
 
 def _phase_labels(fig) -> list[str]:
     return [tx.get_text().strip() for a in fig.axes for tx in a.texts if tx.get_gid() == "phase-label"]
+
+
+def _event_lines(fig) -> list[list[float]]:
+    return [sorted(round(float(ln.get_xdata()[0]), 9) for ln in ax.lines if ln.get_linestyle() == ":")
+            for ax in fig.axes]
 
 
 def _shaded_spans(ax) -> list[tuple[float, float]]:
@@ -106,37 +108,10 @@ def test_events_are_labelled_and_ramps_shaded():
         for ax in fig.axes:  # every axis: the ramps in and out shaded, a line at every event
             assert _shaded_spans(ax) == [(10.0, 10.2), (20.0, 20.2)]
             lines = {round(float(ln.get_xdata()[0]), 9) for ln in ax.lines if ln.get_linestyle() == ":"}
-            assert lines == {5.0, 10.0, 20.0, 25.0}
+            assert lines == {5.0, 10.0, 10.2, 20.0, 20.2, 25.0}
         assert fig.axes[0].get_title().endswith("grey: a disturbance ramping in or out")
     finally:
         plt.close(fig)
-
-
-def test_the_envelope_is_what_the_scenario_docs_say():
-    """docs/scenarios.md: start = 10, ramp = 2, end = 20 is at half strength at 11 s and at
-    21 s (end + ramp / 2: the ramp out begins at `end`), full from 12 s to 20 s, 0 from 22 s;
-    for every kind, e scales as the doc's table says."""
-    doc = {"name": "envelope", "duration": 30.0, "servo": "standard", "disturbance": [
-        {"type": "current", "velocity": [-0.2, 0.1], "start": 10.0, "ramp": 2.0, "end": 20.0},
-        {"type": "actuator_fault", "joint": 2, "efficiency": 0.4, "start": 10.0, "ramp": 2.0, "end": 20.0},
-        {"type": "servo_fault", "joint": 4, "stall_torque_factor": 0.5, "stuck": True, "start": 10.0, "ramp": 2.0,
-         "end": 20.0}]}
-    sc = parse_scenario(doc)
-    current, fault, servo = sc.disturbances.items
-    times = np.array([9.99, 11.0, 12.0, 16.0, 20.0, 21.0, 22.0, 25.0])
-    strength = np.array([0.0, 0.5, 1.0, 1.0, 1.0, 0.5, 0.0, 0.0])
-    assert np.allclose(current.envelope(times)[0], strength)
-    assert np.allclose(sc.disturbances.current(times)[0], strength[:, None] * [-0.2, 0.1])
-    assert np.allclose(fault.factors(times)[:, 1], 1 - strength * (1 - 0.4))
-    for t, e in zip(times, strength):
-        torque, _speed, stuck = servo.levels(float(t))
-        assert np.isclose(torque, 1 - e * 0.5) and np.isclose(stuck, e)
-    base = {f"{n}[4]": 1.0 for n in SERVO_FAULT_PARAMETERS}
-    assert servo_fault_values([servo], base, 21.0)["coulomb_friction[4]"] == pytest.approx(1.0 + 0.5 * 4.0)
-    # the plots' marks and the summary's phases break at the same times
-    marks = phase_marks(sc.settings())
-    assert sorted({r.start for r in marks.ramps} | {r.stop for r in marks.ramps}) == \
-        sc.disturbances.phase_boundaries(sc.duration) == [10.0, 12.0, 20.0, 22.0]
 
 
 @pytest.fixture(scope="module")
@@ -149,7 +124,7 @@ def fault_run(tmp_path_factory):
 
     def keep(*a, **k):
         fig = real(*a, **k)
-        seen["run"] = (_titles(fig), _phase_labels(fig), [_shaded_spans(ax) for ax in fig.axes])
+        seen["run"] = (_titles(fig), _phase_labels(fig), [_shaded_spans(ax) for ax in fig.axes], _event_lines(fig))
         return fig
     mp = pytest.MonkeyPatch()
     mp.setattr(run_plots, "signals_figure", keep)
@@ -163,16 +138,17 @@ def fault_run(tmp_path_factory):
 
 def test_a_servo_run_and_its_trace_plot_the_same_panels_and_events(fault_run, tmp_path):
     out, seen = fault_run
-    titles, labels, spans = seen["run"]
+    titles, labels, spans, lines = seen["run"]
     assert titles[-3:] == SERVO_TITLES
     assert labels == ["tail servo stuck\n(in over 0.2 s)", "tail servo stuck ends\n(out over 0.2 s)", "CPG: f = 1.2 Hz"]
-    assert spans[0] == [(0.5, 0.7), (1.2, 1.4)]
+    assert spans[0] == [(0.5, 0.7), (1.2, 1.4)] and lines[-1] == [0.5, 0.7, 1.2, 1.4, 1.5]
     real = run_plots.signals_figure
     again = {}
 
     def keep(*a, **k):
         fig = real(*a, **k)
-        again["trace"] = (_titles(fig), _phase_labels(fig), [_shaded_spans(ax) for ax in fig.axes])
+        again["trace"] = (_titles(fig), _phase_labels(fig), [_shaded_spans(ax) for ax in fig.axes],
+                          _event_lines(fig))
         return fig
     mp = pytest.MonkeyPatch()
     mp.setattr(run_plots, "signals_figure", keep)

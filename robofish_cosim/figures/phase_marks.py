@@ -87,10 +87,12 @@ def phase_marks(settings: Mapping[str, Any]) -> PhaseMarks:
 
 
 def draw_phase_marks(axes, marks: PhaseMarks, boundaries=()) -> None:
-    """Lines at every event (and at `boundaries`, unlabelled) on every axis, ramps shaded; the
-    events' labels written once, along their lines in the top axis."""
+    """Lines at every event and at both ends of every ramp (the summary's phase boundaries; and
+    at `boundaries`, unlabelled) on every axis, ramps shaded; the events' labels written once,
+    along their lines in the top axis."""
     from matplotlib.transforms import blended_transform_factory
-    times = sorted({round(m.time, 9) for m in marks.lines} | {round(b, 9) for b in boundaries})
+    times = sorted({round(m.time, 9) for m in marks.lines} | {round(b, 9) for b in boundaries}
+                   | {round(x, 9) for r in marks.ramps for x in (r.start, r.stop)})
     for ax in axes:
         for b in times:
             if b > 0:
