@@ -106,4 +106,4 @@ def draw_phase_marks(axes, marks: PhaseMarks, boundaries=()) -> None:
     for t, text in marks.labels():
         top.text(t, 0.97, text, transform=where, rotation=90, ha="left", va="top", fontsize=6.5, linespacing=1.0,
                  color="0.15", bbox=dict(boxstyle="square,pad=0.1", fc="white", ec="none", alpha=0.7),
-                 gid="phase-label")
+                 gid="phase-label", zorder=6)  # above the legend
