@@ -179,7 +179,7 @@ def draw_view(ax, geometry: SceneGeometry, view: str, centre: np.ndarray, width:
                         Mark("line", m.points[k:k + 2], m.color, m.entity, m.width)) for k in range(len(m.points) - 1)]
         else:
             layers.append((float(np.max(near * m.points[..., d])), "mark", m))
-    for depth, kind, item in sorted(layers, key=lambda x: x[0]):
+    for _depth, kind, item in sorted(layers, key=lambda x: x[0]):
         if kind == "solid":
             path = _hull_path(item.points[:, [h, v]])
             if path is not None:
@@ -375,8 +375,7 @@ def render_scene(trace: str | Path, layout: str | Path, t: float | None = None, 
                             bottom=0.07, wspace=0.12, hspace=0.45)
     left = grid[:, 0].subgridspec(2, 1, height_ratios=[3, 1], hspace=0.12)
     axes = {"top": fig.add_subplot(left[0]), "side": fig.add_subplot(left[1])}
-    top_h = view_width * 0.5
-    draw_view(axes["top"], geometry, "top", centre, view_width, top_h, lay.grid)
+    draw_view(axes["top"], geometry, "top", centre, view_width, 0.5 * view_width, lay.grid)
     draw_view(axes["side"], geometry, "side", centre, view_width, view_width / 6.0, lay.grid)
     t_shown = (t_ns - start) * 1e-9
     axes["top"].set_title(f"scene at t = {t_shown:.2f} s, from above (following {lay.follow or lay.fixed})", fontsize=9)
@@ -387,7 +386,8 @@ def render_scene(trace: str | Path, layout: str | Path, t: float | None = None, 
         ax = fig.add_subplot(grid[k, 1])
         axes[f"plot{k}"] = ax
         lines[f"plot{k}"] = draw_plot(ax, panel, data, t_shown)
-    axes[f"plot{len(lay.plots) - 1}"].set_xlabel("time from the start (s)", fontsize=8) if lay.plots else None
+    if lay.plots:
+        axes[f"plot{len(lay.plots) - 1}"].set_xlabel("time from the start (s)", fontsize=8)
     return ScenePicture(fig, axes, t_shown, centre, lines)
 
 
