@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -182,3 +183,50 @@ def test_a_file_without_a_scene_is_refused_in_one_line(tmp_path):
         read_scene(bad)
     with pytest.raises(InputError, match="no such trace"):
         read_scene(tmp_path / "missing.mcap")
+
+
+def _update(cls, t_s: float, entities=(), deletions=()):
+    """A SceneUpdate (protobuf, the trace's own schema) with entities (id, frame, lifetime s,
+    frame_locked) and deletions (id or None for all, at t_s)."""
+    msg = cls()
+    for eid, frame, life, locked in entities:
+        e = msg.entities.add(id=eid, frame_id=frame, frame_locked=locked)
+        e.timestamp.seconds, e.timestamp.nanos = int(t_s), int(round((t_s % 1) * 1e9))
+        if life:
+            e.lifetime.seconds = int(life)
+    for eid in deletions:
+        d = msg.deletions.add(type=0 if eid is not None else 1, id=eid or "")
+        d.timestamp.seconds = int(t_s)
+    return int(t_s * 1e9), msg
+
+
+def test_playback_replaces_deletes_and_expires_entities_and_chains_transforms():
+    """What a viewer does with SceneUpdate and /tf (io/scene_playback.py): an entity replaces the
+    one of its id, deletions remove one or all of a topic's, a lifetime ends it; a frame-locked
+    entity moves with its frame, another stays at the transforms of its own timestamp."""
+    from foxglove.messages import SceneUpdate
+    from robofish_cosim.io.scene_playback import Rigid, ScenePlayback, TransformTree, rotation_matrix
+    from robofish_cosim.io.scene_schemas import protobuf_class
+    cls, _ = protobuf_class(SceneUpdate)
+    s = 1_000_000_000
+    updates = {"/a": [_update(cls, 0, [("x", "world", 0, True), ("y", "world", 2, True)]),
+                      _update(cls, 3, [("z", "world", 0, True)], deletions=["x"]),
+                      _update(cls, 5, deletions=[None])],
+               "/b": [_update(cls, 0, [("x", "head", 0, True), ("still", "head", 0, False)])]}
+    tree = TransformTree()
+    quarter_turn = rotation_matrix(SimpleNamespace(x=0.0, y=0.0, z=math.sin(math.pi / 4), w=math.cos(math.pi / 4)))
+    for t in range(0, 7):  # world -> body: x = t m, turned by 90 degrees; body -> head: 1 m ahead
+        tree.add(t * s, "world", "body", Rigid(quarter_turn, np.array([float(t), 0.0, 0.0])))
+        tree.add(t * s, "body", "head", Rigid(np.eye(3), np.array([1.0, 0.0, 0.0])))
+    sc = ScenePlayback(Path("made-up.mcap"), updates, tree, [t * s for t in range(7)])
+    ids = lambda t: sorted(f"{topic}:{eid}" for topic, eid in sc.entities_at(int(t * s)))  # noqa: E731
+    assert ids(1) == ["/a:x", "/a:y", "/b:still", "/b:x"]
+    assert ids(2.5) == ["/a:x", "/b:still", "/b:x"]  # y's 2 s are over
+    assert ids(4) == ["/a:z", "/b:still", "/b:x"]  # x deleted, z added
+    assert ids(6) == ["/b:still", "/b:x"]  # /a cleared, /b untouched
+    # head = world <- body <- head: 1 m ahead of the body, along the body's turned x axis (world y)
+    assert np.allclose(sc.frame_pose("head", 4 * s).t, [4.0, 1.0, 0.0])
+    shown = {(e.topic, e.entity.id): e.frame_pose.t for e in sc.shown(4 * s)}
+    assert np.allclose(shown["/b", "x"], [4.0, 1.0, 0.0])  # frame-locked: where the head is now
+    assert np.allclose(shown["/b", "still"], [0.0, 1.0, 0.0])  # at its own timestamp's transforms
+    assert sc.frame_pose("nowhere", 4 * s) is None
