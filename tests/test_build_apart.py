@@ -77,6 +77,8 @@ def test_only_the_building_verbs_import_the_build():
     found = {}
     for path in project_modules():
         module = module_name(path)
+        if module.split(".")[0] in BUILD:  # the build itself (project_modules scans fmu_build/ too)
+            continue
         imports = imported_modules(path.read_text(), module, path.name == "__init__.py")
         if any(m.split(".")[0] in BUILD for _, m in imports):
             found[module] = path
