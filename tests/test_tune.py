@@ -7,12 +7,13 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 import sys
 from pathlib import Path
 
 import pytest
 
-from cli_process import interrupt_when_recorded
+from cli_process import interrupt_when_recorded, start_verb, wait_recorded
 from robofish_cosim.cli import main as cli
 from robofish_cosim.experiments.batch.execution import Executor
 from robofish_cosim.paths import ROOT
@@ -338,3 +339,79 @@ def test_train_refuses_a_budget_that_trains_nothing(tmp_path, capsys):
     assert cli(["train", "--episodes", "6", "--hyperparameters", str(f), "--out", str(out), "--quiet"]) == 2
     assert f"--episodes 6 with the hyperparameters of {f}: 6 episodes of at most 30 actions are 180 env steps, fewer " \
            "than the 204 that come before" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------- the study in OUT/study.db
+
+def stored_study(out: Path, name: str = "tiny"):
+    return optuna.load_study(study_name=name, storage=f"sqlite:///{out / 'study.db'}")
+
+
+def test_the_study_db_holds_the_trials_of_the_table(tmp_path):
+    out = tmp_path / "out"
+    run_tune(tiny(tmp_path, trials=2), out, Executor.serial())
+    cols, rows = table(out)
+    objective = next(c for c in cols if c.startswith("objective: reward"))
+    trials = stored_study(out).trials
+    assert [t.number for t in trials] == [t.user_attrs["trial"] for t in trials] == [int(r["trial"]) for r in rows]
+    for t, r in zip(trials, rows):
+        assert t.state == optuna.trial.TrialState.COMPLETE and t.value == float(r[objective])
+        assert t.params["learning_rate"] == float(r["learning_rate [1]"]) and t.params["gamma"] == float(r["gamma [1]"])
+        assert json.loads(t.params["hidden_sizes"]) == json.loads(r["hidden_sizes [units]"])
+        assert [s["reward"] for s in t.user_attrs["seeds"]] == json.loads(r["reward per seed [1]"])
+    # a rerun keeps it where it is (not moved to previous/ as the outputs are) and adds to it
+    run_tune(tiny(tmp_path, trials=3), out, Executor.serial())
+    assert len(stored_study(out).trials) == 3 and not (out / "previous" / "study.db").exists()
+
+
+def test_a_killed_tune_resumes_from_the_study_db_without_running_the_complete_trials(tmp_path, monkeypatch):
+    """SIGKILL while trial 1 runs: the study keeps trial 0 complete and trial 1 RUNNING.  The
+    rerun (trials.jsonl removed: the study alone is what it resumes from) re-queues trial 1
+    and runs it under its own number, does not train trial 0 again, and completes the search."""
+    import agents.dqn
+    p = tiny(tmp_path)
+    out = tmp_path / "out"
+    proc = start_verb(["tune", str(p), "--out", str(out), "--workers", "1", "--quiet"])
+    try:
+        wait_recorded(proc, out / "trials.jsonl", 1, 180)
+        proc.kill()
+        proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    killed = {t.number: t for t in stored_study(out).trials}
+    assert killed[0].state == optuna.trial.TrialState.COMPLETE
+    assert killed[1].state == optuna.trial.TrialState.RUNNING   # the batch's second trial was running
+    (out / "trials.jsonl").unlink()
+    real, trained = agents.dqn.train, []
+    monkeypatch.setattr(agents.dqn, "train", lambda env_fn, cfg, o: trained.append(o) or real(env_fn, cfg, o))
+    state = run_tune(p, out, Executor.serial())
+    assert state["status"] == "complete" and state["complete"] == 4 and state["reused"] == 1
+    assert sorted(Path(o).parent.name for o in trained) == ["1", "2", "3"]   # not trial 0
+    trials = stored_study(out).trials
+    assert [(t.number, t.user_attrs["trial"], t.state.name) for t in trials] == [(n, n, "COMPLETE") for n in range(4)]
+    assert trials[0].value == killed[0].value and trials[1].params == killed[1].params
+    assert [int(r["trial"]) for r in table(out)[1]] == [0, 1, 2, 3]
+
+
+@pytest.mark.parametrize("change, what", [
+    (("range = [0.5, 0.99]", "range = [0.6, 0.99]"), "(search space learning_rate in [0.0001, 0.1] (log); gamma in "
+                                                     "[0.5, 0.99]; hidden_sizes in [[16, 16], [32]], not "
+                                                     "learning_rate in [0.0001, 0.1] (log); gamma in [0.6, 0.99]"),
+    (('name = "tiny"', 'name = "other"'), "(study 'tiny', not 'other'; of "),
+    (("seed = 3", "seed = 4"), "(study 'tiny' with seed = 3, not 4; of "),
+])
+def test_a_study_db_of_another_tune_file_is_refused(tmp_path, capsys, change, what):
+    run_tune(tiny(tmp_path, trials=1), tmp_path / "a", Executor.serial())
+    out = tmp_path / "b"
+    out.mkdir()
+    shutil.copy(tmp_path / "a" / "study.db", out / "study.db")
+    other = tmp_path / "other.toml"
+    other.write_text(TINY.format(trials=1).replace(*change))
+    assert cli(["tune", str(other), "--out", str(out), "--workers", "1", "--quiet"]) == 2
+    text, err = capsys.readouterr()
+    (line,) = err.strip().splitlines()
+    assert "Traceback" not in text + err and line.startswith(
+        f"robofish tune: --out {out}: {out / 'study.db'} holds trials of another search ") and what in line, line
+    assert line.endswith(f"of {other}); use another output folder, or remove it to start again"), line
+    assert not (out / "trials").exists() and len(stored_study(tmp_path / "a").trials) == 1

@@ -2,38 +2,40 @@
 Optuna's samplers, its trials run on the execution layer (experiments/batch/execution.py: this
 process, local worker processes or Ray).
 
-A trial trains DQN once per seed of the file with the trial's DQNConfig (in the file's
-scenario, else the bounded configuration, as `robofish train`) and re-measures each
-training's best parameters in a steady swim (optimisation.steady_record); its objective is
-the mean over the seeds of the steady reward (or net speed, or mean forward speed).
+A trial trains DQN once per seed of the file with the trial's DQNConfig (in the file's scenario,
+else the bounded configuration, as `robofish train`) and re-measures each training's best
+parameters in a steady swim (optimisation.steady_record); its objective is the mean over the seeds
+of the steady reward (or net speed, or mean forward speed).
 
-The search runs in batches of `batch` trials: Optuna proposes them (`study.ask`), the
-execution layer runs them side by side, and Optuna is told their results in trial order
-before the next batch is proposed.  So the trials, their order and the seeded sampler's
-draws depend on the file alone, not on the executor or the number of workers: a serial, a
-local and a Ray search of the same file give the same table.
+The search runs in batches of `batch` trials: Optuna proposes them (`study.ask`), the execution
+layer runs them side by side, and Optuna is told their results in trial order before the next batch
+is proposed. So the trials, their order and the seeded sampler's draws depend on the file alone,
+not on the executor or the number of workers: a serial, a local and a Ray search of the same file
+give the same table.
 
 The output folder (locked, outputs.OutputFolder):
 
     tune.json           settings, executor, status (running | complete | interrupted), counts, the best trial
-    trials.jsonl        one line per finished trial (sweep.RecordLog): number, params, status, error,
-                        each seed's steady figures, the objective
+    study.db            the Optuna study (SQLite, named as the tune file): every trial, its state, params,
+                        objective, user attributes "trial" (the search's number), "seeds", "error"; what a
+                        rerun resumes from and `optuna-dashboard sqlite:///OUT/study.db` shows
+    trials.jsonl        a log of the finished trials (sweep.RecordLog): params, status, error, figures
     trials.csv          one row per finished trial: trial, status, error, every parameter, the
                         objective and the seeds' mean figures; headers "name [unit]"
     best_config.json    the best complete trial: its whole DQNConfig, objective, each seed's figures
     trials/<n>/seed<S>/ each training's agent.pt, training.csv, best_params.json (steady figures)
 
-Resuming: run the same command into the same folder.  The search is replayed from the
-start with the same seeded sampler; a proposed trial whose record says complete with the
-same parameters is told its recorded result instead of running again (a training is
-deterministic under its seed), the others run: those not run yet, the failed ones, and any
-whose parameters now differ (the history before them changed: a failed trial that now
-passes).  So an interrupted search resumed ends as the uninterrupted one would, and raising
-`trials` extends a finished search.  Records of a different search (other settings) in the folder
-are refused.  A failed trial (its training or swim raised, a non-finite objective) is
-recorded with its error, told to Optuna as failed, and the search goes on.  Ctrl-C: the
-trials running finish and are recorded, the table is written, status interrupted; a second
-Ctrl-C stops at once.
+Resuming (docs/sweeps.md): rerun into the same folder; it continues the study in study.db. The
+search is replayed with the same seeded sampler (its draws are not in the storage); a proposed
+trial the study holds complete with the same parameters is told its stored result instead of
+running (a training is deterministic under its seed); the others run. So a resumed search ends as
+the uninterrupted one would, and more `trials` extend a finished one. Trials left RUNNING by a
+killed run (the lock says nothing runs them) or unfinished at Ctrl-C are re-queued (WAITING), not
+failed: the replay proposes them again, and they run under their own number. A study.db of another
+search (other settings, space or name) is refused. A failed trial (its training or swim raised, a
+non-finite objective) is recorded with its error, told to Optuna as failed, and the search goes on.
+Ctrl-C: the trials running finish and are recorded, the table is written, status interrupted; a
+second Ctrl-C stops at once.
 """
 from __future__ import annotations
 
@@ -53,6 +55,7 @@ from .sweep import RecordLog
 from .tune_file import TuneSpec, load_tune
 
 TUNE_OUTPUTS = ("tune.json", "trials.csv", "best_config.json")
+STUDY_DB = "study.db"   # not an output moved away by a rerun: the state it resumes from
 #: the steady figures kept of each training (optimisation.STEADY_KEYS) and their units
 FIGURES = {"reward": "1", "mean_u": "m/s", "net_speed": "m/s", "mean_power": "W", "cost_of_transport": "1"}
 
@@ -117,11 +120,8 @@ def distributions(spec: TuneSpec) -> dict[str, Any]:
 
 def decoded(spec: TuneSpec, params: dict[str, Any]) -> dict[str, Any]:
     """A trial's parameters as DQNConfig values (JSON text of list choices read back)."""
-    out = {}
-    for p in spec.params:
-        v = params[p.name]
-        out[p.name] = json.loads(v) if p.values is not None and any(isinstance(x, list) for x in p.values) else v
-    return out
+    return {p.name: json.loads(params[p.name]) if p.values is not None and any(isinstance(x, list) for x in p.values)
+            else params[p.name] for p in spec.params}
 
 
 def sampler(spec: TuneSpec):
@@ -131,6 +131,86 @@ def sampler(spec: TuneSpec):
     return optuna.samplers.TPESampler(seed=spec.seed, n_startup_trials=spec.startup_trials)
 
 
+def trial_record(key: str, number: int, params: dict, ok: bool, error, tb, objective, seeds) -> dict:
+    return {"id": f"{key}/{number}", "key": key, "trial": number, "params": params, "status": "complete" if ok
+            else "failed", "error": error, "traceback": tb, "objective": objective, "seeds": seeds}
+
+
+class StudyStore:
+    """The search's Optuna study in OUT/study.db as trials start and finish (the sampler's is in memory)."""
+
+    def __init__(self, spec: TuneSpec, out: Path, key: str):
+        optuna = require_optuna()
+        from optuna.trial import TrialState
+        self.spec, self.path, self.key, self.state = spec, out / STUDY_DB, key, TrialState
+        self.storage = st = optuna.storages.RDBStorage(f"sqlite:///{self.path.resolve()}")
+        names = [s.study_name for s in st.get_all_studies()]
+        if names and spec.name not in names:
+            self.refuse(f"study {', '.join(map(repr, names))}, not {spec.name!r}")
+        if spec.name in names:
+            self.study_id = st.get_study_id_from_name(spec.name)
+            attrs = st.get_study_user_attrs(self.study_id)
+            if attrs.get("key") != key:
+                self.refuse(spec.difference(attrs.get("space"), attrs.get("settings") or {}))
+        else:
+            self.study_id = st.create_new_study([optuna.study.StudyDirection.MAXIMIZE], spec.name)
+            for k, v in (("key", key), ("source", spec.source), ("space", spec.space()), ("settings", spec.settings())):
+                st.set_study_user_attr(self.study_id, k, v)
+        self.queued: dict[int, tuple[int, dict]] = {}  # search trial -> (trial id, params) of a WAITING trial
+
+    def refuse(self, what: str):
+        raise InputError(f"--out {self.path.parent}: {self.path} holds trials of another search ({what}; of "
+                         f"{self.spec.source}); use another output folder, or remove it to start again")
+
+    def load(self) -> dict[int, dict]:
+        """The last finished trial of each search trial, as records; unfinished ones re-queued."""
+        previous: dict[int, dict] = {}
+        for t in self.storage.get_all_trials(self.study_id, deepcopy=False):
+            n, params = t.user_attrs.get("trial", t.number), decoded(self.spec, t.params)
+            if not t.state.is_finished():
+                self.requeue(n, self.storage.get_trial_id_from_study_id_trial_number(self.study_id, t.number), params)
+            elif t.state in (self.state.COMPLETE, self.state.FAIL):
+                ok, ua = t.state == self.state.COMPLETE, t.user_attrs
+                previous[n] = trial_record(self.key, n, params, ok, ua.get("error"), ua.get("traceback"),
+                                           t.value if ok else None, ua.get("seeds"))
+        return previous
+
+    def start(self, number: int, trial) -> int:
+        """The RUNNING trial of search trial `number` (asked as `trial`): the queued one if of its params."""
+        from optuna.trial import create_trial
+        tid, params = self.queued.get(number, (None, None))
+        if tid is not None and params == decoded(self.spec, trial.params):
+            del self.queued[number]
+            self.storage.set_trial_state_values(tid, self.state.RUNNING)
+            return tid
+        return self.storage.create_new_trial(self.study_id, template_trial=create_trial(
+            state=self.state.RUNNING, params=trial.params, distributions=trial.distributions,
+            user_attrs={"trial": number}))
+
+    def finish(self, tid: int, rec: dict) -> None:
+        for k in ("seeds", "error", "traceback"):
+            if rec.get(k) is not None:
+                self.storage.set_trial_user_attr(tid, k, rec[k])
+        ok = rec["status"] == "complete"
+        self.storage.set_trial_state_values(tid, self.state.COMPLETE if ok else self.state.FAIL,
+                                            [rec["objective"]] if ok else None)
+
+    def requeue(self, number: int, tid: int, params: dict) -> None:
+        self.storage.set_trial_state_values(tid, self.state.WAITING)
+        self.queued[number] = (tid, params)
+
+    def drop_superseded(self) -> None:
+        """Mark FAIL the queued trials the completed search did not propose again."""
+        for tid, _ in self.queued.values():
+            self.storage.set_trial_user_attr(tid, "error", "superseded: the resumed search proposed other parameters")
+            self.storage.set_trial_state_values(tid, self.state.FAIL)
+        self.queued.clear()
+
+    def close(self) -> None:
+        self.storage.remove_session()
+        self.storage.engine.dispose()
+
+
 class TuneRun:
     """One search into its output folder."""
 
@@ -138,24 +218,28 @@ class TuneRun:
         self.spec, self.out, self.executor = spec, out, executor
         self.key = spec.search_key()
         self.log = RecordLog(out / "trials.jsonl")
+        self.store: StudyStore | None = None
         self.previous: dict[int, dict] = {}   # records a previous run left (the last of each trial)
         self.records: dict[int, dict] = {}    # this run's view: every trial told so far
 
     def load_records(self) -> None:
-        for rec in self.log.read():
-            if rec.get("key") != self.key:
-                raise InputError(f"--out {self.out}: {self.log.path} holds trials of another search (other settings "
-                                 f"than {self.spec.source}); use another output folder, or remove it to start again")
-            self.previous[rec["trial"]] = rec
+        """Open the study (refused if of another search) and take what it holds."""
+        if any(rec.get("key") != self.key for rec in self.log.read()):  # (also a folder from before study.db)
+            raise InputError(f"--out {self.out}: {self.log.path} holds trials of another search (other settings than "
+                             f"{self.spec.source}); use another output folder, or remove it to start again")
+        self.store = StudyStore(self.spec, self.out, self.key)
+        self.previous = self.store.load()
 
     def job(self, number: int, params: dict) -> TrialJob:
         return TrialJob(number, {**self.spec.fixed, **params}, tuple(self.spec.seeds), tune_env_kwargs(self.spec),
                         str((self.out / "trials" / str(number)).resolve()), self.spec.objective)
 
-    def record(self, number: int, params: dict, result: dict | None, error: str | None, tb: str | None) -> dict:
-        rec = {"id": f"{self.key}/{number}", "key": self.key, "trial": number, "params": params,
-               "status": "complete" if result else "failed", "error": error, "traceback": tb, "objective": (result or {}).get("objective"),
-               "seeds": (result or {}).get("seeds")}
+    def record(self, number: int, params: dict, done, trial_id: int) -> dict:
+        """A finished trial into the study, then into the log (the study is what a rerun reads)."""
+        result = done.result or {}
+        rec = trial_record(self.key, number, params, bool(done.result), done.error, done.traceback,
+                           result.get("objective"), result.get("seeds"))
+        self.store.finish(trial_id, rec)
         self.log.append(rec)
         return rec
 
@@ -185,13 +269,17 @@ class TuneRun:
                             on_trial(prev)
                     else:
                         todo.append((t, params))
+                started = {t.number: self.store.start(t.number, t) for t, _ in todo}
                 try:
                     for done in workers.run(run_trial, [self.job(t.number, p) for t, p in todo], sigint):
                         t, params = todo[done.index]
-                        told[t.number] = rec = self.record(t.number, params, done.result, done.error, done.traceback)
+                        told[t.number] = rec = self.record(t.number, params, done, started.pop(t.number))
                         if on_trial is not None:
                             on_trial(rec)
                 finally:  # what finished is told (in trial order), also when interrupted
+                    for t, params in todo:
+                        if t.number in started:  # not finished: queued for the rerun
+                            self.store.requeue(t.number, started.pop(t.number), params)
                     for t in asked:
                         rec = told.get(t.number)
                         if rec is None:
@@ -201,6 +289,7 @@ class TuneRun:
                         else:
                             study.tell(t, state=TrialState.FAIL)
                         self.records[t.number] = rec
+            self.store.drop_superseded()
         except KeyboardInterrupt:
             status = "interrupted"
         finally:
@@ -270,7 +359,7 @@ def run_tune(spec: TuneSpec | str | Path, out_dir: str | Path, executor: Executo
         state: dict[str, Any] = {
             "status": "running", "backend": executor.describe(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "settings": spec.settings(), "key": runner.key, "source": spec.source,
-            "note": "'running' after the search's process is gone means it was killed; trials.jsonl holds what finished"}
+            "note": "'running' after the search's process is gone means it was killed; study.db holds what finished"}
         write_json(out / "tune.json", state)
         bar = None
         if progress:
@@ -286,6 +375,7 @@ def run_tune(spec: TuneSpec | str | Path, out_dir: str | Path, executor: Executo
         try:
             status = runner.run(on_trial, sigint)
         finally:
+            runner.store.close()
             if bar is not None:
                 bar.close()
         with sigint.interruptible(10 ** 9):  # the outputs are written whatever comes

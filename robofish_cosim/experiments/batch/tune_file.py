@@ -140,6 +140,17 @@ class TuneSpec:
             s["scenario_text"] = self.scenario.read_text(errors="replace")
         return hashlib.sha256(json.dumps(s, sort_keys=True).encode()).hexdigest()[:16]
 
+    def space(self) -> list[str]:
+        return [p.describe() for p in self.params]
+
+    def difference(self, space: list[str] | None, settings: dict) -> str:
+        """How a search of `space` and `settings` (those of another file) differs from this one."""
+        if space != self.space():
+            return f"search space {'; '.join(space or ['?'])}, not {'; '.join(self.space())}"
+        diff = [f"{k} = {json.dumps(settings.get(k))}, not {json.dumps(v)}" for k, v in self.settings().items()
+                if k != "trials" and settings.get(k) != v]
+        return f"study {self.name!r} with {', '.join(diff) or 'another scenario file'}"
+
     def env_kwargs(self) -> dict[str, Any]:
         return {} if self.scenario is None else {"scenario": str(self.scenario)}
 
