@@ -10,7 +10,9 @@ The library (docs/firmware.md) is made of
 - ``rf_agent.c``/``.h``, generated here: the Q network's weights as const float arrays,
   the observation normalisation and every setting the Python side uses (online learning,
   revert, task constants, the N-CPG's parameters from its model.toml), and the seed
-  state of the online learner's PCG64 minibatch sampler.
+  state of the online learner's PCG64 minibatch sampler;
+- the example program (experiments/export/example.py): main.c, a Makefile for the host and
+  the Cortex-M4F under QEMU, and the equivalence vectors it checks (rf_vectors.h).
 
 Only an agent whose online learning updates the output layer ("head", the default of
 `agents.online.OnlineConfig`) can be exported: the microcontroller keeps the hidden
@@ -33,10 +35,11 @@ from ...paths import source_checkout
 from ...task.objective import DEFAULT_NEGATIVE_SPEED_PENALTY, DEFAULT_STEP_DEG, N_ACTIONS, NO_OP, OBS_HIGH, OBS_LOW
 from ...task.paper import MAX_DEG, PAPER_AMPLITUDES_DEG, PAPER_PHASE_LAGS_DEG
 from ...scenario.schema import DEFAULT_EVERY, DEFAULT_FIRST_DECISION
+from .example import EXAMPLE_OUTPUTS, example_files
 
 COPIED = ("ncpg_core.h", "ncpg_core.c", "robofish_fw.h", "robofish_fw.c")
 GENERATED = ("rf_agent.h", "rf_agent.c")
-FIRMWARE_OUTPUTS = COPIED + GENERATED
+FIRMWARE_OUTPUTS = COPIED + GENERATED + EXAMPLE_OUTPUTS
 MAX_SEED = 2 ** 32 - 1  # as every --seed of the command line
 #: NCPG.fmu variables the firmware takes from model.toml: (C name, variable)
 CPG_PARAMETERS = (("ALPHA", "alpha"), ("COUPLING", "coupling"), ("CF_C0", "cf_c0"), ("CF_C2", "cf_c2"),
@@ -238,11 +241,13 @@ def export_firmware(agent: str | Path, out_dir: str | Path, online_learning: boo
         raise InputError(f"start parameters {amps}, {lags} deg ({start}): expected the prior knowledge: values in "
                          "[0, 60] deg, amplitudes non-decreasing")
     generated = agent_sources(agent_path, ncpg_dir, online_learning, seed, (amps, lags), joint_speed_limit)
+    generated.update(example_files(agent_path, fw_dir))
     files = []
     with OutputFolder(out_dir, FIRMWARE_OUTPUTS) as folder:
         for name in COPIED:
             src = (ncpg_dir if name.startswith("ncpg") else fw_dir) / name
             files.append(write_text(folder.path / name, src.read_text()))
         for name, text in generated.items():
+            (folder.path / name).parent.mkdir(exist_ok=True)
             files.append(write_text(folder.path / name, text))
     return files
