@@ -234,14 +234,14 @@ def export_firmware(agent: str | Path, out_dir: str | Path, online_learning: boo
     agent_path = Path(agent)
     ncpg_dir, fw_dir = sources()
     from agents.checkpoint import read_checkpoint
-    read_checkpoint(agent_path)  # not an agent: AgentFileError naming the file, before anything else
+    ckpt = read_checkpoint(agent_path)  # not an agent: AgentFileError naming the file, before anything else
     amps, lags = start_parameters(agent_path, start)
     from ...task.objective import feasible
     if not feasible(amps, lags):
         raise InputError(f"start parameters {amps}, {lags} deg ({start}): expected the prior knowledge: values in "
                          "[0, 60] deg, amplitudes non-decreasing")
     generated = agent_sources(agent_path, ncpg_dir, online_learning, seed, (amps, lags), joint_speed_limit)
-    generated.update(example_files(agent_path, fw_dir))
+    generated.update(example_files(agent_path, fw_dir, _online_settings(ckpt, agent_path, seed)[0]))
     files = []
     with OutputFolder(out_dir, FIRMWARE_OUTPUTS) as folder:
         for name in COPIED:
