@@ -415,3 +415,16 @@ def test_a_study_db_of_another_tune_file_is_refused(tmp_path, capsys, change, wh
         f"robofish tune: --out {out}: {out / 'study.db'} holds trials of another search ") and what in line, line
     assert line.endswith(f"of {other}); use another output folder, or remove it to start again"), line
     assert not (out / "trials").exists() and len(stored_study(tmp_path / "a").trials) == 1
+
+
+def test_a_study_db_that_is_not_an_optuna_study_is_one_line(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "study.db").write_bytes(b"not a database, and hostile \x00\xff" * 64)
+    assert cli(["tune", str(tiny(tmp_path, trials=1)), "--out", str(out), "--workers", "1", "--quiet"]) == 2
+    text, err = capsys.readouterr()
+    (line,) = err.strip().splitlines()
+    assert "Traceback" not in text + err and line.startswith(
+        f"robofish tune: --out {out}: {out / 'study.db'}: not an Optuna study that Optuna ") and \
+        "file is not a database" in line and line.endswith("remove it to start again"), line
+    assert not (out / "trials").exists()

@@ -20,8 +20,7 @@ The output folder (locked, outputs.OutputFolder):
                         objective, user attributes "trial" (the search's number), "seeds", "error"; what a
                         rerun resumes from and `optuna-dashboard sqlite:///OUT/study.db` shows
     trials.jsonl        a log of the finished trials (sweep.RecordLog): params, status, error, figures
-    trials.csv          one row per finished trial: trial, status, error, every parameter, the
-                        objective and the seeds' mean figures; headers "name [unit]"
+    trials.csv          a row per finished trial: status, error, parameters, objective, the seeds' mean figures
     best_config.json    the best complete trial: its whole DQNConfig, objective, each seed's figures
     trials/<n>/seed<S>/ each training's agent.pt, training.csv, best_params.json (steady figures)
 
@@ -143,8 +142,13 @@ class StudyStore:
         optuna = require_optuna()
         from optuna.trial import TrialState
         self.spec, self.path, self.key, self.state = spec, out / STUDY_DB, key, TrialState
-        self.storage = st = optuna.storages.RDBStorage(f"sqlite:///{self.path.resolve()}")
-        names = [s.study_name for s in st.get_all_studies()]
+        from sqlalchemy.exc import SQLAlchemyError
+        try:  # a file that is not SQLite, or a schema of another Optuna version (RuntimeError)
+            self.storage = st = optuna.storages.RDBStorage(f"sqlite:///{self.path.resolve()}")
+            names = [s.study_name for s in st.get_all_studies()]
+        except (SQLAlchemyError, RuntimeError) as e:
+            raise InputError(f"--out {out}: {self.path}: not an Optuna study that Optuna {optuna.__version__} reads "
+                             f"({str(e).splitlines()[0]}); remove it to start again") from None
         if names and spec.name not in names:
             self.refuse(f"study {', '.join(map(repr, names))}, not {spec.name!r}")
         if spec.name in names:
@@ -188,9 +192,8 @@ class StudyStore:
             user_attrs={"trial": number}))
 
     def finish(self, tid: int, rec: dict) -> None:
-        for k in ("seeds", "error", "traceback"):
-            if rec.get(k) is not None:
-                self.storage.set_trial_user_attr(tid, k, rec[k])
+        for k in (k for k in ("seeds", "error", "traceback") if rec.get(k) is not None):
+            self.storage.set_trial_user_attr(tid, k, rec[k])
         ok = rec["status"] == "complete"
         self.storage.set_trial_state_values(tid, self.state.COMPLETE if ok else self.state.FAIL,
                                             [rec["objective"]] if ok else None)
@@ -218,12 +221,10 @@ class TuneRun:
         self.spec, self.out, self.executor = spec, out, executor
         self.key = spec.search_key()
         self.log = RecordLog(out / "trials.jsonl")
-        self.store: StudyStore | None = None
         self.previous: dict[int, dict] = {}   # records a previous run left (the last of each trial)
         self.records: dict[int, dict] = {}    # this run's view: every trial told so far
 
-    def load_records(self) -> None:
-        """Open the study (refused if of another search) and take what it holds."""
+    def load_records(self) -> None:  # the study (refused if of another search) and what it holds
         if any(rec.get("key") != self.key for rec in self.log.read()):  # (also a folder from before study.db)
             raise InputError(f"--out {self.out}: {self.log.path} holds trials of another search (other settings than "
                              f"{self.spec.source}); use another output folder, or remove it to start again")
