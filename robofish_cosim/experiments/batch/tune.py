@@ -2,38 +2,39 @@
 Optuna's samplers, its trials run on the execution layer (experiments/execution/executor.py: this
 process, local worker processes or Ray).
 
-A trial trains DQN once per seed of the file with the trial's DQNConfig (in the file's
-scenario, else the bounded configuration, as `robofish train`) and re-measures each
-training's best parameters in a steady swim (optimisation.steady_record); its objective is
-the mean over the seeds of the steady reward (or net speed, or mean forward speed).
+A trial trains DQN once per seed of the file with the trial's DQNConfig (in the file's scenario,
+else the bounded configuration, as `robofish train`) and re-measures each training's best
+parameters in a steady swim (optimisation.steady_record); its objective is the mean over the seeds
+of the steady reward (or net speed, or mean forward speed).
 
-The search runs in batches of `batch` trials: Optuna proposes them (`study.ask`), the
-execution layer runs them side by side, and Optuna is told their results in trial order
-before the next batch is proposed.  So the trials, their order and the seeded sampler's
-draws depend on the file alone, not on the executor or the number of workers: a serial, a
-local and a Ray search of the same file give the same table.
+The search runs in batches of `batch` trials: Optuna proposes them (`study.ask`), the execution
+layer runs them side by side, and Optuna is told their results in trial order before the next batch
+is proposed. So the trials, their order and the seeded sampler's draws depend on the file alone,
+not on the executor or the number of workers: a serial, a local and a Ray search of the same file
+give the same table.
 
 The output folder (locked, outputs.OutputFolder):
 
     tune.json           settings, executor, status (running | complete | interrupted), counts, the best trial
-    trials.jsonl        one line per finished trial (sweep.RecordLog): number, params, status, error,
-                        each seed's steady figures, the objective
-    trials.csv          one row per finished trial: trial, status, error, every parameter, the
-                        objective and the seeds' mean figures; headers "name [unit]"
+    study.db            the Optuna study (SQLite, named as the tune file): every trial, its state, params,
+                        objective, user attributes "trial" (the search's number), "seeds", "error"; what a
+                        rerun resumes from and `optuna-dashboard sqlite:///OUT/study.db` shows
+    trials.jsonl        a log of the finished trials (sweep.RecordLog): params, status, error, figures
+    trials.csv          a row per finished trial: status, error, parameters, objective, the seeds' mean figures
     best_config.json    the best complete trial: its whole DQNConfig, objective, each seed's figures
     trials/<n>/seed<S>/ each training's agent.pt, training.csv, best_params.json (steady figures)
 
-Resuming: run the same command into the same folder.  The search is replayed from the
-start with the same seeded sampler; a proposed trial whose record says complete with the
-same parameters is told its recorded result instead of running again (a training is
-deterministic under its seed), the others run: those not run yet, the failed ones, and any
-whose parameters now differ (the history before them changed: a failed trial that now
-passes).  So an interrupted search resumed ends as the uninterrupted one would, and raising
-`trials` extends a finished search.  Records of a different search (other settings) in the folder
-are refused.  A failed trial (its training or swim raised, a non-finite objective) is
-recorded with its error, told to Optuna as failed, and the search goes on.  Ctrl-C: the
-trials running finish and are recorded, the table is written, status interrupted; a second
-Ctrl-C stops at once.
+Resuming (docs/sweeps.md): rerun into the same folder; it continues the study in study.db. The
+search is replayed with the same seeded sampler (its draws are not in the storage); a proposed
+trial the study holds complete with the same parameters is told its stored result instead of
+running (a training is deterministic under its seed); the others run. So a resumed search ends as
+the uninterrupted one would, and more `trials` extend a finished one. Trials left RUNNING by a
+killed run (the lock says nothing runs them) or unfinished at Ctrl-C are re-queued (WAITING), not
+failed: the replay proposes them again, and they run under their own number. A study.db of another
+search (other settings, space or name) is refused. A failed trial (its training or swim raised, a
+non-finite objective) is recorded with its error, told to Optuna as failed, and the search goes on.
+Ctrl-C: the trials running finish and are recorded, the table is written, status interrupted; a
+second Ctrl-C stops at once.
 """
 from __future__ import annotations
 
@@ -51,6 +52,7 @@ from ..execution.executor import Executor, Workers
 from ..execution.interrupts import SigintGuard
 from .sweep import RecordLog
 from .tune_file import TuneSpec, load_tune
+from .tune_study import StudyStore, decoded, trial_record
 
 TUNE_OUTPUTS = ("tune.json", "trials.csv", "best_config.json")
 #: the steady figures kept of each training (optimisation/steady.py, STEADY_KEYS) and their units
@@ -116,15 +118,6 @@ def distributions(spec: TuneSpec) -> dict[str, Any]:
     return out
 
 
-def decoded(spec: TuneSpec, params: dict[str, Any]) -> dict[str, Any]:
-    """A trial's parameters as DQNConfig values (JSON text of list choices read back)."""
-    out = {}
-    for p in spec.params:
-        v = params[p.name]
-        out[p.name] = json.loads(v) if p.values is not None and any(isinstance(x, list) for x in p.values) else v
-    return out
-
-
 def sampler(spec: TuneSpec):
     import optuna
     if spec.sampler == "random":
@@ -142,21 +135,23 @@ class TuneRun:
         self.previous: dict[int, dict] = {}   # records a previous run left (the last of each trial)
         self.records: dict[int, dict] = {}    # this run's view: every trial told so far
 
-    def load_records(self) -> None:
-        for rec in self.log.read():
-            if rec.get("key") != self.key:
-                raise InputError(f"--out {self.out}: {self.log.path} holds trials of another search (other settings "
-                                 f"than {self.spec.source}); use another output folder, or remove it to start again")
-            self.previous[rec["trial"]] = rec
+    def load_records(self) -> None:  # the study (refused if of another search) and what it holds
+        if any(rec.get("key") != self.key for rec in self.log.read()):  # (also a folder from before study.db)
+            raise InputError(f"--out {self.out}: {self.log.path} holds trials of another search (other settings than "
+                             f"{self.spec.source}); use another output folder, or remove it to start again")
+        self.store = StudyStore(self.spec, self.out, self.key)
+        self.previous = self.store.load()
 
     def job(self, number: int, params: dict) -> TrialJob:
         return TrialJob(number, {**self.spec.fixed, **params}, tuple(self.spec.seeds), tune_env_kwargs(self.spec),
                         str((self.out / "trials" / str(number)).resolve()), self.spec.objective)
 
-    def record(self, number: int, params: dict, result: dict | None, error: str | None, tb: str | None) -> dict:
-        rec = {"id": f"{self.key}/{number}", "key": self.key, "trial": number, "params": params,
-               "status": "complete" if result else "failed", "error": error, "traceback": tb, "objective": (result or {}).get("objective"),
-               "seeds": (result or {}).get("seeds")}
+    def record(self, number: int, params: dict, done, trial_id: int) -> dict:
+        """A finished trial into the study, then into the log (the study is what a rerun reads)."""
+        result = done.result or {}
+        rec = trial_record(self.key, number, params, bool(done.result), done.error, done.traceback,
+                           result.get("objective"), result.get("seeds"))
+        self.store.finish(trial_id, rec)
         self.log.append(rec)
         return rec
 
@@ -186,13 +181,17 @@ class TuneRun:
                             on_trial(prev)
                     else:
                         todo.append((t, params))
+                started = {t.number: self.store.start(t.number, t) for t, _ in todo}
                 try:
                     for done in workers.run(run_trial, [self.job(t.number, p) for t, p in todo], sigint):
                         t, params = todo[done.index]
-                        told[t.number] = rec = self.record(t.number, params, done.result, done.error, done.traceback)
+                        told[t.number] = rec = self.record(t.number, params, done, started.pop(t.number))
                         if on_trial is not None:
                             on_trial(rec)
                 finally:  # what finished is told (in trial order), also when interrupted
+                    for t, params in todo:
+                        if t.number in started:  # not finished: queued for the rerun
+                            self.store.requeue(t.number, started.pop(t.number), params)
                     for t in asked:
                         rec = told.get(t.number)
                         if rec is None:
@@ -202,6 +201,7 @@ class TuneRun:
                         else:
                             study.tell(t, state=TrialState.FAIL)
                         self.records[t.number] = rec
+            self.store.drop_superseded()
         except KeyboardInterrupt:
             status = "interrupted"
         finally:
@@ -271,7 +271,7 @@ def run_tune(spec: TuneSpec | str | Path, out_dir: str | Path, executor: Executo
         state: dict[str, Any] = {
             "status": "running", "backend": executor.describe(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "settings": spec.settings(), "key": runner.key, "source": spec.source,
-            "note": "'running' after the search's process is gone means it was killed; trials.jsonl holds what finished"}
+            "note": "'running' after the search's process is gone means it was killed; study.db holds what finished"}
         write_json(out / "tune.json", state)
         bar = None
         if progress:
@@ -287,6 +287,7 @@ def run_tune(spec: TuneSpec | str | Path, out_dir: str | Path, executor: Executo
         try:
             status = runner.run(on_trial, sigint)
         finally:
+            runner.store.close()
             if bar is not None:
                 bar.close()
         with sigint.interruptible(10 ** 9):  # the outputs are written whatever comes
