@@ -3,19 +3,23 @@
 Top view that follows the head: the planform of the head and the four links (the
 model's bodies, cosim/body.py, at the pike's own joint angles: `drawn_joint_angles`),
 the caudal fin, the head's path since the trace began, the water current as an arrow
-0.3 m beside the head (3 m per m/s, as in the Foxglove scene) and the simulated time.  An MP4 through matplotlib's FFMpegWriter where ffmpeg is installed, else (or for a
-.gif name) a GIF through its PillowWriter; written under a temporary name and renamed
-when complete (`outputs.atomic_path`).
+0.3 m beside the head (3 m per m/s, as in the Foxglove scene) and the simulated time.
 
-Budget (refused up front, one line): at most MAX_FPS frames per second of video and
-MAX_FRAMES frames; a GIF also at most MAX_GIF_BYTES of frames, which PillowWriter holds
-in memory until it writes the file (4 bytes a pixel; an MP4 streams them to ffmpeg).
+Fast: the figure is laid out and its still parts (title, axes) drawn once; a frame
+restores them and draws only what moves (`FrameRenderer`; the axis labels and title sit
+at fixed places, so nothing is measured again).  An MP4 streamed to the ffmpeg that
+imageio-ffmpeg carries (`write_frames`), else (or for a .gif name) a GIF through Pillow;
+written under a temporary name and renamed when complete (`outputs.atomic_path`).
+
+Budget (refused up front, one line): MIN_FPS..MAX_FPS frames per second of video,
+MIN_DPI dots per inch up to MAX_PIXELS a frame, MAX_FRAMES frames; a GIF also at most
+MAX_GIF_BYTES of frames, which Pillow holds (one byte a pixel, palette images) until it
+writes the file (an MP4 streams them to ffmpeg).
 """
 from __future__ import annotations
 
 import json
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,17 +30,28 @@ from ..cosim.body import BodyGeometry, body_joint_angles
 from ..outputs import atomic_path
 
 ARROW_SCALE = 3.0  # m of arrow per m/s of current (io/scene.py draws it the same)
-MAX_FPS = 120.0  # frames per second of video
+MIN_FPS, MAX_FPS = 1.0, 60.0  # frames per second of video
+MIN_DPI, MAX_PIXELS = 20, 3840 * 2160  # a frame: at most 4K UHD's pixel count
 MAX_FRAMES = 36_000  # 30 min of video at the default 20 fps
 MAX_GIF_BYTES = 2 * 1024 ** 3
 FIGSIZE = (6.4, 4.8)  # inches
+TICKS_PER_VIEW = 4  # about this many grid steps across the view: few tick labels to draw a frame
 BODY_COLOR, FIN_COLOR, PATH_COLOR, CURRENT_COLOR = "#f28c26", "#c0440a", "#3399dd", "#1a5cff"
 
 
 def ffmpeg_available() -> bool:
-    from matplotlib import animation
-    return animation.writers.is_available("ffmpeg")
+    """Whether imageio-ffmpeg is installed and has an ffmpeg (its own, or IMAGEIO_FFMPEG_EXE)."""
+    try:
+        import imageio_ffmpeg
+        imageio_ffmpeg.get_ffmpeg_exe()
+    except (ImportError, RuntimeError):  # not installed; no binary for this platform
+        return False
+    return True
 
+
+#: Said once when a .mp4 was asked for and there is no ffmpeg.
+NO_FFMPEG = ("ffmpeg is not available (an MP4 needs the package imageio-ffmpeg: pip install imageio-ffmpeg): "
+             "a GIF instead, {gif}")
 
 #: Said once when a trace has no joint angles of the pike (an earlier trace, or a user's pike
 #: that does not record them): what is drawn instead.
@@ -104,18 +119,19 @@ def _geometry(tr, path) -> BodyGeometry:
     return BodyGeometry.of_fmu(fmu if fmu is not None and fmu.is_file() else fmu_path("Pike"))
 
 
+
 class FishDrawing:
     """The artists of one frame on `ax`, moved by `update` (a top view of the fish)."""
 
     def __init__(self, ax, body: BodyGeometry):
         from matplotlib.patches import FancyArrow, Polygon
         self.ax, self.body = ax, body
-        self._FancyArrow = FancyArrow
         self.path, = ax.plot([], [], lw=1.0, color=PATH_COLOR, label="head path")
         self.parts = [ax.add_patch(Polygon(np.zeros((3, 2)), closed=True, fc=BODY_COLOR, ec="k", lw=0.8, alpha=0.9))
                       for _ in range(5)]
         self.fin, = ax.plot([], [], lw=3.0, color=FIN_COLOR, solid_capstyle="butt", label="caudal fin")
-        self.arrow = None
+        self.arrow = ax.add_patch(FancyArrow(0, 0, 1, 0, width=0.012, color=CURRENT_COLOR, zorder=5,
+                                             length_includes_head=True, visible=False))
         self.label = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=9)
 
     def update(self, x: float, y: float, psi: float, theta, current=(0.0, 0.0), path_xy=None,
@@ -126,22 +142,90 @@ class FishDrawing:
         self.fin.set_data(fin[:, 0], fin[:, 1])
         if path_xy is not None:
             self.path.set_data(path_xy[:, 0], path_xy[:, 1])
-        if self.arrow is not None:
-            self.arrow.remove()
-            self.arrow = None
         cx, cy = float(current[0]), float(current[1])
         speed = math.hypot(cx, cy)
+        self.arrow.set_visible(speed > 1e-6)
         if speed > 1e-6:  # beside the fish: centred 0.3 m to the +y side of the head
             length = ARROW_SCALE * speed
-            ox, oy = x - 0.5 * ARROW_SCALE * cx, y + 0.3 - 0.5 * ARROW_SCALE * cy
-            self.arrow = self.ax.add_patch(self._FancyArrow(
-                ox, oy, ARROW_SCALE * cx, ARROW_SCALE * cy, width=0.012, head_width=0.05,
-                head_length=min(0.06, 0.4 * length), length_includes_head=True, color=CURRENT_COLOR, zorder=5))
+            self.arrow.set_data(x=x - 0.5 * ARROW_SCALE * cx, y=y + 0.3 - 0.5 * ARROW_SCALE * cy,
+                                dx=ARROW_SCALE * cx, dy=ARROW_SCALE * cy, head_width=0.05,
+                                head_length=min(0.06, 0.4 * length))
         text = f"current {speed:.2f} m/s" if speed > 1e-6 else "no current"
         self.label.set_text(text if t is None else f"t = {t:6.2f} s    {text}")
         if view is not None:
             self.ax.set_xlim(x - view / 2, x + view / 2)
             self.ax.set_ylim(y - 0.375 * view, y + 0.375 * view)
+
+
+def frame_pixels(dpi: int) -> tuple[int, int]:
+    """(width, height) of a frame at `dpi`: even, as H.264's yuv420p wants."""
+    return 2 * round(FIGSIZE[0] * dpi / 2), 2 * round(FIGSIZE[1] * dpi / 2)
+
+
+def max_dpi() -> int:
+    return int(math.sqrt(MAX_PIXELS / (FIGSIZE[0] * FIGSIZE[1])))
+
+
+class FrameRenderer:
+    """The figure of `motion`, laid out once; `frame(k)` is the RGB picture (height x width
+    x 3 uint8) at trace message k.  fast=False draws the whole figure again (what each frame
+    cost before): the same picture, kept to check that."""
+
+    def __init__(self, motion: "Motion", view: float, dpi: int):
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+        from matplotlib.ticker import MaxNLocator, MultipleLocator
+        self.m, self.view = motion, view
+        width, height = frame_pixels(dpi)
+        self.fig = Figure(figsize=(width / dpi, height / dpi), dpi=dpi)
+        self.canvas = FigureCanvasAgg(self.fig)
+        ax = self.ax = self.fig.add_subplot()
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        # fixed places: the automatic ones are measured from the tick labels at every draw
+        ax.xaxis.set_label_coords(0.5, -0.075)
+        ax.yaxis.set_label_coords(-0.1, 0.5)
+        ax.set_title(f"{motion.name}: top view following the head", fontsize=10, y=1.0)
+        ax.grid(True, lw=0.3, alpha=0.5)
+        ticks = MaxNLocator(TICKS_PER_VIEW).tick_values(0.0, view)
+        for axis in (ax.xaxis, ax.yaxis):  # one grid step on both axes
+            axis.set_major_locator(MultipleLocator(ticks[1] - ticks[0]))
+        self.drawing = FishDrawing(ax, motion.body)
+        self.path_xy = np.column_stack([motion.x, motion.y])
+        keep = {ax.patch, ax.title, ax._left_title, ax._right_title}
+        self.moving = [a for a in ax.get_children() if a not in keep]
+        self._move(0)
+        self._set_animated(True)
+        self.canvas.draw()  # everything but what moves
+        self.background = self.canvas.copy_from_bbox(self.fig.bbox)
+
+    def _set_animated(self, on: bool) -> None:
+        for a in self.moving:
+            a.set_animated(on)
+
+    def _move(self, k: int) -> None:
+        m = self.m
+        self.drawing.update(m.x[k], m.y[k], m.psi[k], m.theta[k], m.current[k], self.path_xy[:k + 1],
+                            float(m.t[k]), self.view)
+
+    def frame(self, k: int, fast: bool = True) -> np.ndarray:
+        self._move(k)
+        if fast:
+            self.canvas.restore_region(self.background)
+            self.ax.apply_aspect()
+            for a in sorted(self.moving, key=lambda a: a.get_zorder()):  # as Axes.draw orders them
+                self.ax.draw_artist(a)
+        else:
+            self._set_animated(False)
+            try:
+                self.canvas.draw()
+            finally:
+                self._set_animated(True)
+        return np.asarray(self.canvas.buffer_rgba())[:, :, :3]
+
+    def close(self) -> None:
+        self.fig.clear()
 
 
 def frame_count(t0: float, t1: float, fps: float, speed: float) -> int:
@@ -155,7 +239,7 @@ def frame_times(t0: float, t1: float, fps: float, speed: float) -> np.ndarray:
 
 def check_frame_budget(frames: int, gif: bool, dpi: int) -> None:
     """InputError if `frames` frames exceed the budget (module docstring)."""
-    frame_bytes = 4 * round(FIGSIZE[0] * dpi) * round(FIGSIZE[1] * dpi)
+    frame_bytes = math.prod(frame_pixels(dpi))
     limit = min(MAX_FRAMES, MAX_GIF_BYTES // frame_bytes) if gif else MAX_FRAMES
     if frames > limit:
         why = (f"a GIF's frames are held in memory, {frame_bytes / 1e6:.1f} MB each, at most "
@@ -164,62 +248,96 @@ def check_frame_budget(frames: int, gif: bool, dpi: int) -> None:
                          "animate a part of the trace with --start/--end")
 
 
+def check_arguments(fps, speed, view, dpi) -> None:
+    """InputError, one line naming the flag, for an argument out of its range."""
+    if not MIN_FPS <= fps <= MAX_FPS:
+        raise InputError(f"--fps {fps:g}: expected {MIN_FPS:g} to {MAX_FPS:g} frames per second of video")
+    for name, v in (("--speed", speed), ("--view", view)):
+        if not (math.isfinite(v) and v > 0):
+            raise InputError(f"{name} {v:g}: expected a number > 0")
+    if not (MIN_DPI <= dpi <= max_dpi() and dpi == int(dpi)):
+        raise InputError(f"--dpi {dpi:g}: expected a whole number from {MIN_DPI} to {max_dpi()} (a frame is "
+                         f"{FIGSIZE[0]:g} x {FIGSIZE[1]:g} in, at most {MAX_PIXELS} pixels)")
+
+
+class _Mp4:
+    """Frames streamed to ffmpeg (H.264) by imageio-ffmpeg."""
+
+    def __init__(self, path: Path, size: tuple[int, int], fps: float):
+        import imageio_ffmpeg
+        self._gen = imageio_ffmpeg.write_frames(str(path), size, fps=fps, codec="libx264", quality=7,
+                                                macro_block_size=2, ffmpeg_log_level="error",
+                                                output_params=["-f", "mp4", "-movflags", "+faststart"])
+        self._gen.send(None)
+
+    def add(self, rgb: np.ndarray) -> None:
+        self._gen.send(np.ascontiguousarray(rgb))
+
+    def finish(self) -> None:
+        self._gen.close()
+
+    close = finish  # on an error too: ffmpeg is told the input ended, and waited for
+
+
+class _Gif:
+    """Frames quantized to palette images as they come, written by Pillow at the end."""
+
+    def __init__(self, path: Path, fps: float):
+        self.path, self.duration, self.frames = path, int(round(1000 / fps)), []
+
+    def add(self, rgb: np.ndarray) -> None:
+        from PIL import Image
+        self.frames.append(Image.fromarray(rgb).quantize(colors=255, method=Image.Quantize.FASTOCTREE))
+
+    def finish(self) -> None:
+        self.frames[0].save(self.path, format="GIF", save_all=True, append_images=self.frames[1:],
+                            duration=self.duration, loop=0)
+
+    def close(self) -> None:
+        self.frames = []
+
+
 def animate_trace(trace: str | Path, out: str | Path, fps: float = 20.0, speed: float = 1.0,
                   start: float | None = None, end: float | None = None, view: float = 2.0,
-                  dpi: int = 100, note=None) -> Path:
+                  dpi: int = 100, note=None, on_frame=None) -> Path:
     """Write the animation of `trace` to `out` (.mp4 or .gif, see the module docstring);
     returns the file written (a .gif beside `out` if it asked for .mp4 without ffmpeg).
-    `note(text)`: told once if the trace has no joint angles of the pike (COMMAND_FALLBACK)."""
+    `note(text)`: told once what is drawn or written instead (COMMAND_FALLBACK, NO_FFMPEG);
+    `on_frame(done, total)`: after each frame."""
     out = Path(out)
     if out.suffix.lower() not in (".mp4", ".gif"):
         raise InputError(f"{out}: expected a .mp4 or .gif file name")
-    for name, v in (("--fps", fps), ("--speed", speed), ("--view", view)):
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-            raise InputError(f"{name} {v}: expected a number > 0")
-    if fps > MAX_FPS:
-        raise InputError(f"--fps {fps:g}: expected at most {MAX_FPS:g} frames per second of video")
+    check_arguments(fps, speed, view, dpi)
+    dpi = int(dpi)
     mp4 = out.suffix.lower() == ".mp4" and ffmpeg_available()
-    if out.suffix.lower() == ".mp4" and not mp4:
+    fallback = out.suffix.lower() == ".mp4" and not mp4
+    if fallback:
         out = out.with_suffix(".gif")
     m = Motion.of_trace(trace)
-    if m.joint_source != "pike" and note is not None:
-        note(COMMAND_FALLBACK.format(path=trace))
     t0 = float(m.t[0]) if start is None else max(float(start), float(m.t[0]))
     t1 = float(m.t[-1]) if end is None else min(float(end), float(m.t[-1]))
     if not t1 >= t0:
         raise InputError(f"--start {start} --end {end}: no part of the trace ({m.t[0]:g} .. {m.t[-1]:g} s) is left")
     check_frame_budget(frame_count(t0, t1, fps, speed), gif=not mp4, dpi=dpi)
+    if note is not None:
+        if m.joint_source != "pike":
+            note(COMMAND_FALLBACK.format(path=trace))
+        if fallback:
+            note(NO_FFMPEG.format(gif=out))
     times = frame_times(t0, t1, fps, speed)
     idx = np.clip(np.searchsorted(m.t, times - 1e-9), 0, len(m.t) - 1)
-
-    from matplotlib import animation
-
-    from . import pyplot
-    plt = pyplot()
-
-    fig, ax = plt.subplots(figsize=FIGSIZE)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_title(f"{m.name}: top view following the head", fontsize=10)
-    ax.grid(True, lw=0.3, alpha=0.5)
-    drawing = FishDrawing(ax, m.body)
-    path_xy = np.column_stack([m.x, m.y])
-
-    def draw(i: int):
-        k = int(idx[i])
-        drawing.update(m.x[k], m.y[k], m.psi[k], m.theta[k], m.current[k], path_xy[:k + 1], float(m.t[k]), view)
-        return []
-    writer = animation.FFMpegWriter(fps=fps) if mp4 else animation.PillowWriter(fps=fps)
-    anim = animation.FuncAnimation(fig, draw, frames=len(times), blit=False, repeat=False)
+    renderer = FrameRenderer(m, view, dpi)
     try:
         with atomic_path(out) as tmp:
-            named = tmp.with_name(tmp.name + out.suffix)  # the writers take the format from the name
+            writer = _Mp4(tmp, frame_pixels(dpi), fps) if mp4 else _Gif(tmp, fps)
             try:
-                anim.save(named, writer=writer, dpi=dpi)
-                os.replace(named, tmp)
+                for i, k in enumerate(idx):
+                    writer.add(renderer.frame(int(k)))
+                    if on_frame is not None:
+                        on_frame(i + 1, len(idx))
+                writer.finish()
             finally:
-                named.unlink(missing_ok=True)
+                writer.close()
     finally:
-        plt.close(fig)
+        renderer.close()
     return out
