@@ -195,14 +195,22 @@ class FrameRenderer:
         self.path_xy = np.column_stack([motion.x, motion.y])
         keep = {ax.patch, ax.title, ax._left_title, ax._right_title}
         self.moving = [a for a in ax.get_children() if a not in keep]
+        self.axis_labels = (ax.xaxis.label, ax.yaxis.label)  # still, though their axes move
         self._move(0)
         self._set_animated(True)
         self.canvas.draw()  # everything but what moves
+        for label in self.axis_labels:
+            label.set_visible(True)
+            ax.draw_artist(label)
+            label.set_visible(False)
         self.background = self.canvas.copy_from_bbox(self.fig.bbox)
 
     def _set_animated(self, on: bool) -> None:
+        """on: the moving artists left to `frame`, the axis labels to the background."""
         for a in self.moving:
             a.set_animated(on)
+        for label in self.axis_labels:
+            label.set_visible(not on)
 
     def _move(self, k: int) -> None:
         m = self.m
