@@ -76,6 +76,8 @@ def test_an_mp4_is_the_default_and_ffmpeg_reads_its_frames_back(trace, tmp_path,
     pictures = [np.frombuffer(f, np.uint8).reshape(240, 320, 3) for f in frames]
     assert len(pictures) == 6  # 0, 0.1, ..., 0.5 s
     assert all(_orange_pixels(p) > 100 for p in pictures)  # the fish's body, each frame
+    drawn = FrameRenderer(Motion.of_trace(trace), view=2.0, dpi=50).frame(30)  # 0.3 s
+    assert np.abs(pictures[3].astype(int) - drawn).mean() < 3  # H.264 is lossy, the picture is kept
     assert [p.name for p in tmp_path.iterdir()] == ["fish.mp4"]
     # without --out: animation.mp4 beside the trace
     assert cli(["animate", str(trace), "--end", "0.2", "--quiet"]) == 0
@@ -92,6 +94,10 @@ def test_without_imageio_ffmpeg_an_mp4_becomes_a_gif_said_once(trace, tmp_path, 
     assert "pip install imageio-ffmpeg" in animate.NO_FFMPEG
     with Image.open(gif) as g:
         assert g.format == "GIF" and g.n_frames == 3
+        g.seek(2)
+        shown = np.asarray(g.convert("RGB"), dtype=int)
+    drawn = FrameRenderer(Motion.of_trace(trace), view=2.0, dpi=100).frame(40)  # 0.4 s
+    assert (np.abs(shown - drawn).max(axis=2) > 20).mean() < 0.005  # one palette for all: the grid's grey kept
     assert [p.name for p in tmp_path.iterdir()] == ["fish.gif"]
 
 
@@ -136,7 +142,7 @@ def test_the_progress_bar_is_on_stderr_and_erased_before_an_error(trace, tmp_pat
     out.unlink()
     assert cli(["animate", str(trace), "--out", str(tmp_path / "fish.mp4"), "--fps", "10", "--end", "0.5"]) == 2
     shown_out, err = capsys.readouterr()
-    assert "2/6" in err  # the bar was drawn, then erased
+    assert "fish.mp4: " in err and "/6 " in err  # the bar was drawn, then erased
     assert _as_on_a_terminal(err) == ["robofish animate: the third frame failed"], err
     assert not list(tmp_path.iterdir())  # nor any part of the video
 

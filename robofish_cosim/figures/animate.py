@@ -288,14 +288,17 @@ class _Mp4:
 
 
 class _Gif:
-    """Frames quantized to palette images as they come, written by Pillow at the end."""
+    """Frames mapped as they come to one palette (of `samples`, a few frames spread over the
+    animation: the faint grid keeps its grey), written by Pillow at the end."""
 
-    def __init__(self, path: Path, fps: float):
+    def __init__(self, path: Path, fps: float, samples: list[np.ndarray]):
+        from PIL import Image
         self.path, self.duration, self.frames = path, int(round(1000 / fps)), []
+        self.palette = Image.fromarray(np.concatenate(samples)).quantize(colors=255)
 
     def add(self, rgb: np.ndarray) -> None:
         from PIL import Image
-        self.frames.append(Image.fromarray(rgb).quantize(colors=255, method=Image.Quantize.FASTOCTREE))
+        self.frames.append(Image.fromarray(rgb).quantize(palette=self.palette, dither=Image.Dither.NONE))
 
     def finish(self) -> None:
         self.frames[0].save(self.path, format="GIF", save_all=True, append_images=self.frames[1:],
@@ -337,7 +340,8 @@ def animate_trace(trace: str | Path, out: str | Path, fps: float = 20.0, speed: 
     renderer = FrameRenderer(m, view, dpi)
     try:
         with atomic_path(out) as tmp:
-            writer = _Mp4(tmp, frame_pixels(dpi), fps) if mp4 else _Gif(tmp, fps)
+            writer = _Mp4(tmp, frame_pixels(dpi), fps) if mp4 else \
+                _Gif(tmp, fps, [renderer.frame(int(k)).copy() for k in idx[[0, len(idx) // 2, -1]]])
             try:
                 for i, k in enumerate(idx):
                     writer.add(renderer.frame(int(k)))
