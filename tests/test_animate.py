@@ -124,6 +124,12 @@ def test_arguments_out_of_bounds_are_refused_in_one_line(trace, tmp_path, capsys
     assert not list(tmp_path.iterdir())
 
 
+def test_an_mp4_in_a_missing_folder_is_one_line(trace, tmp_path, capsys):
+    out = tmp_path / "missing" / "fish.mp4"
+    assert cli(["animate", str(trace), "--out", str(out), "--end", "0.2"]) == 2
+    assert _as_on_a_terminal(capsys.readouterr().err) == [f"robofish animate: {out}: No such file or directory"]
+
+
 def test_the_progress_bar_is_on_stderr_and_erased_before_an_error(trace, tmp_path, capsys, monkeypatch):
     out = tmp_path / "fish.gif"
     assert cli(["animate", str(trace), "--out", str(out), "--fps", "10", "--end", "0.5"]) == 0

@@ -18,6 +18,7 @@ writes the file (an MP4 streams them to ffmpeg).
 """
 from __future__ import annotations
 
+import errno
 import json
 import math
 from dataclasses import dataclass
@@ -269,22 +270,39 @@ def check_arguments(fps, speed, view, dpi) -> None:
 
 
 class _Mp4:
-    """Frames streamed to ffmpeg (H.264) by imageio-ffmpeg."""
+    """Frames streamed to ffmpeg (H.264) by imageio-ffmpeg.  ffmpeg is kept quiet (its lines
+    would break the one-line error); a folder it cannot write is found here first."""
 
     def __init__(self, path: Path, size: tuple[int, int], fps: float):
         import imageio_ffmpeg
+        open(path, "wb").close()  # OSError naming the file, before ffmpeg tries
+        self.path = path
         self._gen = imageio_ffmpeg.write_frames(str(path), size, fps=fps, codec="libx264", quality=7,
-                                                macro_block_size=2, ffmpeg_log_level="error",
+                                                macro_block_size=2, ffmpeg_log_level="quiet",
                                                 output_params=["-f", "mp4", "-movflags", "+faststart"])
-        self._gen.send(None)
+        self._send(None)
+
+    def _send(self, frame) -> None:
+        try:
+            self._gen.send(frame)
+        except OSError as e:  # imageio-ffmpeg's message holds ffmpeg's whole command line
+            raise OSError(e.errno or errno.EPIPE, "ffmpeg stopped taking the frames", str(self.path)) from None
 
     def add(self, rgb: np.ndarray) -> None:
-        self._gen.send(np.ascontiguousarray(rgb))
+        self._send(np.ascontiguousarray(rgb))
 
     def finish(self) -> None:
-        self._gen.close()
+        try:
+            self._gen.close()
+        except OSError as e:
+            raise OSError(e.errno or errno.EPIPE, "ffmpeg could not finish the video", str(self.path)) from None
 
-    close = finish  # on an error too: ffmpeg is told the input ended, and waited for
+    def close(self) -> None:
+        """On an error too: ffmpeg is told the input ended, and waited for."""
+        try:
+            self._gen.close()
+        except OSError:  # already failing: the first error is the one told
+            pass
 
 
 class _Gif:
