@@ -194,7 +194,7 @@ class FrameRenderer:
             axis.set_major_locator(MultipleLocator(ticks[1] - ticks[0]))
         self.drawing = FishDrawing(ax, motion.body)
         self.path_xy = np.column_stack([motion.x, motion.y])
-        keep = {ax.patch, ax.title, ax._left_title, ax._right_title}
+        keep = {ax.patch, ax.title}
         self.moving = [a for a in ax.get_children() if a not in keep]
         self.axis_labels = (ax.xaxis.label, ax.yaxis.label)  # still, though their axes move
         self._move(0)
