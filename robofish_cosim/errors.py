@@ -1,6 +1,6 @@
 """Errors that mean "the input is wrong", not "the program is wrong".
 
-The `robofish` command (cli.py) prints these as one line on stderr (`report_error`) and
+The `robofish` command (cli/__init__.py) prints these as one line on stderr (`report_error`) and
 exits with status 2; any other exception keeps its traceback.  `ScenarioError`
 (scenario.py), `FMUError` (fmu.py) and `ControllerUnavailable` (controllers.py) are of
 the same kind and live with the code that raises them.

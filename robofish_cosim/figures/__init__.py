@@ -1,5 +1,7 @@
-"""Figures drawn from arrays or traces: swimming (`swim`), plots of a run (`run_plots`) and of a
-sweep (`sweep_plots`), the animation (`animate`), DQN's training curve (`training`).  Everything draws off-screen (`pyplot`)."""
+"""Figures drawn from arrays or traces: swimming (`swim`), plots of a run (`run_plots`, with the
+servos' panel `servo_panel` and the phases' marks `phase_marks`) and of a sweep (`sweep_plots`),
+the animation (`animate`), the trace's 3D scene drawn off-screen (`scene_render`), DQN's
+training curve (`training`).  Everything draws off-screen (`pyplot`)."""
 
 
 def pyplot():

@@ -210,7 +210,7 @@ _UNIT = {"armature": "kg.m2", "viscous_friction": "N.m.s/rad", "coulomb_friction
 
 
 def main(args) -> int:
-    """The `robofish identify servo` verb (cli.py)."""
+    """The `robofish identify servo` verb (cli/servo.py)."""
     from ...outputs import OutputFolder, write_json, write_text
     out = Path(args.out)
     truth = None
