@@ -2,11 +2,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 from pathlib import Path
 
 from .arguments import _seed
-from .lazy import _lazy
 
 
 def _progress_bar(name: str, duration: float, quiet: bool):
@@ -58,19 +58,54 @@ def _swim_verb(args, start):
     return res
 
 
+def _live_view(args):
+    """The verb's LiveView (io/live.py) with --live, else None; the live flags checked first."""
+    from ..errors import InputError
+    from ..io.live import DEFAULT_HOST, DEFAULT_PORT, LiveView, check_live_options
+    check_live_options(args.realtime, args.live_hold, args.live_port, args.live_host)
+    if not args.live:
+        given = [f for f, v, default in (("--realtime", args.realtime, None), ("--live-hold", args.live_hold, 0.0),
+                                         ("--live-port", args.live_port, DEFAULT_PORT),
+                                         ("--live-host", args.live_host, DEFAULT_HOST)) if v != default]
+        if given:
+            raise InputError(f"{given[0]}: only with --live (the live view it sets)")
+        return contextlib.nullcontext()
+    return LiveView(args.live_host, args.live_port, args.realtime, args.live_hold)
+
+
+def _live_arguments(p: argparse.ArgumentParser) -> None:
+    """--live and its flags (run, adapt, compare)."""
+    from ..io.live import DEFAULT_HOST, DEFAULT_PORT
+    g = p.add_argument_group("live view", "the run's channels served to Foxglove / Lichtblick while it swims "
+                                          "(docs/foxglove.md, 'Live view')")
+    g.add_argument("--live", action="store_true", help="serve the trace's channels over the Foxglove WebSocket "
+                                                      "protocol (foxglove-sdk), also with --no-trace")
+    g.add_argument("--live-host", default=DEFAULT_HOST, help="address to listen on (default %(default)s: this "
+                                                              "machine only)")
+    g.add_argument("--live-port", type=int, default=DEFAULT_PORT,
+                   help="TCP port (default %(default)s; 0: a free one, printed as 'live view: ws://HOST:PORT')")
+    g.add_argument("--live-hold", type=float, default=0.0, metavar="SECONDS",
+                   help="keep serving the last state this long after the end (default 0)")
+    g.add_argument("--realtime", type=float, default=None, metavar="FACTOR",
+                   help="pace the swim: simulated time runs FACTOR x wall-clock time (default: as fast as it "
+                        "computes)")
+
+
 def _run(args) -> int:
     from ..experiments.single_run.run import run_scenario
-    _swim_verb(args, lambda sc, on_period: run_scenario(
-        sc, args.out or f"out/{Path(args.scenario).stem}", args.duration, trace=not args.no_trace,
-        on_period=on_period))
+    with _live_view(args) as live:
+        _swim_verb(args, lambda sc, on_period: run_scenario(
+            sc, args.out or f"out/{Path(args.scenario).stem}", args.duration, trace=not args.no_trace,
+            on_period=on_period, live=live))
     return 0
 
 
 def _adapt(args) -> int:
     from ..experiments.adaptation.adapt import adapt
-    res = _swim_verb(args, lambda sc, on_period: adapt(
-        sc, args.agent, args.out or f"out/adapt_{Path(args.scenario).stem}", args.seed, args.every, args.start,
-        on_period=on_period))
+    with _live_view(args) as live:
+        res = _swim_verb(args, lambda sc, on_period: adapt(
+            sc, args.agent, args.out or f"out/adapt_{Path(args.scenario).stem}", args.seed, args.every,
+            args.start, on_period=on_period, live=live))
     ctl = res.controller
     best = ctl.record.best_params()
     print(f"{len(ctl.decisions)} decisions, {ctl.agent.online_updates} online updates, "
@@ -99,6 +134,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--duration", type=float, default=None, help="simulated time (s), overrides the file")
     p.add_argument("--no-trace", action="store_true", help="do not write trace.mcap")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _live_arguments(p)
     p.set_defaults(func=_run)
 
     p = sub.add_parser("adapt", help="one continuous swim of a scenario with a trained agent learning online "
@@ -109,6 +145,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--start", choices=["optimised", "scenario"], default=None,
                    help="start from the agent's best_params.json (default) or the scenario's [cpg]")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _live_arguments(p)
     p.set_defaults(func=_adapt)
 
     p = sub.add_parser("compare", help="fixed initial / fixed optimised / frozen agent / online agent on one "
@@ -119,4 +156,11 @@ def add_parsers(sub) -> None:
     p.add_argument("--final-periods", type=int, default=DEFAULT_FINAL_PERIODS,
                    help="periods of the final row (default %(default)s)")
     p.add_argument("--out", default=None, help="folder for comparison.json / .png (default: out/compare_<scenario>)")
-    p.set_defaults(func=_lazy("experiments.adaptation.compare", "main"))
+    _live_arguments(p)
+    p.set_defaults(func=_compare)
+
+
+def _compare(args) -> int:
+    from ..experiments.adaptation.compare import main
+    with _live_view(args) as live:
+        return main(args, live=live)

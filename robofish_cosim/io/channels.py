@@ -268,6 +268,25 @@ CONTROLLER_SCHEMA = {"$schema": "https://json-schema.org/draft/2020-12/schema", 
 LOG_TOPIC = "/log"
 
 
+def command_text(command: Mapping[str, Any]) -> str:
+    """A CPG command as a short line: 'A = [10, 15, 20, 25] deg, lags = [30, 15, 15] deg, f = 1 Hz'."""
+    def nums(v):
+        return "[" + ", ".join(format(float(x), ".4g") for x in v) + "]" if isinstance(v, (list, tuple)) \
+            else format(float(v), ".4g")
+    names = {"amplitudes_deg": ("A", " deg"), "phase_lags_deg": ("lags", " deg"), "frequency": ("f", " Hz"),
+             "offsets_deg": ("offsets", " deg")}
+    parts = []
+    for k, v in command.items():
+        if k == "offsets_deg" and isinstance(v, (list, tuple)) and not any(v):
+            continue
+        label, unit = names.get(k, (k, ""))
+        try:
+            parts.append(f"{label} = {nums(v)}{unit}")
+        except (TypeError, ValueError):
+            parts.append(f"{label} = {v}")
+    return ", ".join(parts)
+
+
 @dataclass(frozen=True)
 class EventChannel:
     """A channel of JSON event messages with a declared schema (`properties` as in JSON Schema)."""

@@ -79,7 +79,10 @@ class ChunkedMcapFile:
     def _whole(self, write):
         """`write()`, which writes whole records to the file; if the file fails under it (a
         full disk) the file is cut back to where it started, so that it ends with whole
-        records, and the error raised (the writer then writes nothing more)."""
+        records, and the error raised (the writer then writes nothing more).  Without a file
+        (a live view alone) nothing is written."""
+        if self._file is None:
+            return None
         if self._stream.error is not None:
             raise self._stream.error
         start = self._file.tell()
@@ -116,7 +119,7 @@ class ChunkedMcapFile:
 
     @property
     def current_path(self) -> Path:
-        """Where the trace is on disk now: `path` once closed, else `<path>.part`."""
+        """Where the trace is on disk now: `path` once closed, else `<path>.part` (None: no file)."""
         return self.path if self.finished else self.part_path
 
     finished = False  # closed and renamed to `path`

@@ -29,6 +29,9 @@ Topics (docs/foxglove.md shows them in a layout):
                     (3 m per m/s, in the `fish` frame) with its speed as a label, sent
                     again (at most at 20 Hz) whenever the current changes
 
+With `repeat_every` (a live view, io/live.py) /scene/body and /scene/current are sent again
+every so many steps, for a viewer that subscribes after the start.
+
 A system whose pike records no joint_angle (a user's; every system of the project records
 it) gets the body at the N-CPG's command instead (`body_joint_angles`, the expansion over
 each step that a kinematic pike makes) and /joint_states with the command's values, and
@@ -84,6 +87,7 @@ class SceneSpec:
     trail_points: int = 100   # the most points the trail keeps
     joint_every: int = 2      # frames between /joint_states messages
     comm_step: float | None = None  # s: for the joints' accelerations (and a command-drawn body's angles)
+    repeat_every: int = 0     # steps between repeats of /scene/body and /scene/current (0: none; io/live.py)
 
     @classmethod
     def at_rates(cls, body: BodyGeometry, comm_step: float, rate: float = SCENE_RATE,
@@ -230,6 +234,11 @@ class SceneWriter:
             self.body.log(SceneUpdate(entities=body_entities(spec.body, _stamp(ns[0]))), log_time=int(ns[0]))
             self._body_sent = True
         rows = rows[:, self._columns]
+        if spec.repeat_every:
+            for k in np.flatnonzero((step_index % spec.repeat_every == 0) & (step_index > 0)).tolist():
+                self.body.log(SceneUpdate(entities=body_entities(spec.body, _stamp(ns[k]))), log_time=int(ns[k]))
+                cx, cy = rows[k, self._current].tolist()
+                self.current.log(self._current_update(_stamp(ns[k]), cx, cy), log_time=int(ns[k]))
         frames = np.flatnonzero(step_index % spec.every == 0)
         if len(frames):
             fr = rows[frames]

@@ -13,13 +13,17 @@ full disk leaves).
 `close()` (also on exceptions and Ctrl-C) writes the end-of-run record, the summary and
 the index, syncs the file to the disk and renames it to `path`: a file under the final
 name is always a finished one.  io/trace_reader.py reads it back (`read_trace`).
+
+`live` (io/live.py): the channels are created in the live view's foxglove-sdk Context, so
+that every message goes, the same bytes, to the file and to the WebSocket server; `path`
+None then writes no file (the live view alone).
 """
 from __future__ import annotations
 
 import json
 import os
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -32,7 +36,8 @@ from foxglove.messages import Log, LogLevel, Timestamp
 from .cdr import CDR_LE
 from .channels import (CONTROLLER_CHANNEL, CONTROLLER_SCHEMA, JSON_TYPES, LOG_TOPIC, SIGNAL_GROUPS,
                        SIGNALS_SCHEMA, SIGNALS_TOPIC, VALUES_SCHEMA, VALUES_TOPIC, Column, EventChannel,
-                       TypedField, record_groups, ros2msg)
+                       TypedField, command_text, record_groups, ros2msg)
+from .live import FLUSH_SECONDS as LIVE_FLUSH_SECONDS, REPEAT_FRAMES as LIVE_REPEAT_FRAMES
 from .mcap_file import ChunkedMcapFile, _NamedStream
 from .scene import COMMAND_FALLBACK, SceneSpec, SceneWriter, needed_signals
 
@@ -59,12 +64,14 @@ class TraceWriter(ChunkedMcapFile):
     """Writes the master's recorded rows into an MCAP file (see the module docstring).
 
     Args:
-        path: the .mcap file (replaced when the writer closes; written as `<path>.part` until then).
+        path: the .mcap file (replaced when the writer closes; written as `<path>.part` until then);
+            None: no file (with `live`).
         index: master signal name -> column of the rows passed to `write_rows`.
         metadata: name -> dict of str (or JSON-able) values, written first.
         decimation: keep every n-th communication step (step indices divisible by n) on
             the signal channels.
-        flush_seconds: wall-time interval at which finished data is flushed to the file.
+        flush_seconds: wall-time interval at which finished data is flushed to the file (with
+            `live`, at most io.live.FLUSH_SECONDS: the view's update rate).
         chunk_size: bytes of messages after which a chunk is flushed anyway.
         scene: what the 3D scene draws and how often (None: no scene); written only if
             `index` has the pose, joint and current signals it needs.
@@ -73,35 +80,45 @@ class TraceWriter(ChunkedMcapFile):
             those that no group of SIGNAL_GROUPS carries are written on /signals too, in a
             group per instance (`record_groups`).
         strings: the texts of String codes (the master's `strings.texts`, read as rows come).
+        live: an io.live.LiveView to serve the channels from (None: the file alone).
     """
 
     def __init__(self, path: str | Path, index: Mapping[str, int], metadata: Mapping[str, Mapping[str, Any]] = (),
                  decimation: int = 1, flush_seconds: float = 0.5, chunk_size: int = 1024 * 1024,
                  scene: SceneSpec | None = None, values: Sequence[TypedField] = (), strings: Sequence[str] = (),
-                 recorded: Sequence[TypedField] = ()):
-        self.path = Path(path)
+                 recorded: Sequence[TypedField] = (), live=None):
+        if path is None and live is None:
+            raise ValueError("a trace writer without a file needs a live view")
+        self.path = None if path is None else Path(path)
+        self._live = live
         self.decimation = int(decimation)
-        self.flush_seconds = flush_seconds
+        self.flush_seconds = flush_seconds if live is None else min(flush_seconds, LIVE_FLUSH_SECONDS)
         self.chunk_size = chunk_size
         self.closed = False
-        self.part_path = self.path.with_name(self.path.name + ".part")
+        self.part_path = None if path is None else self.path.with_name(self.path.name + ".part")
         self._values = [(f.ref, index[f.ref], f.type) for f in values]
         self._strings = strings
-        self._file = open(self.part_path, "wb", buffering=0)  # every write reaches the file: a failed one can be cut back
+        # every write reaches the file: a failed one can be cut back
+        self._file = None if path is None else open(self.part_path, "wb", buffering=0)
         try:
             self._start(index, metadata, scene, values, recorded)
         except BaseException:
-            self._file.close()
-            self.part_path.unlink(missing_ok=True)
+            if self._file is not None:
+                self._file.close()
+                self.part_path.unlink(missing_ok=True)
             raise
 
     def _start(self, index, metadata, scene, values, recorded) -> None:
-        self._stream = _NamedStream(self._file, self.part_path)
-        self._context = foxglove.Context()
-        # chunks in memory until flushed (chunk_size=None, no seeking back): logging never writes to the file
-        options = MCAPWriteOptions(compression=COMPRESSION, compression_threads=0, chunk_size=None,
-                                   disable_seeking=True)
-        self._w = foxglove.open_mcap(self._stream, context=self._context, writer_options=options)
+        if self._live is not None:
+            self._live.open_run()
+        self._context = foxglove.Context() if self._live is None else self._live.context
+        self._stream = self._w = None
+        if self._file is not None:
+            self._stream = _NamedStream(self._file, self.part_path)
+            # chunks in memory until flushed (chunk_size=None, no seeking back): logging never writes to the file
+            options = MCAPWriteOptions(compression=COMPRESSION, compression_threads=0, chunk_size=None,
+                                       disable_seeking=True)
+            self._w = foxglove.open_mcap(self._stream, context=self._context, writer_options=options)
         self._pending = 0  # bytes logged since the last flush
         self._first_rows = True  # flushed at once: the channels and the first step on disk early
         self._kept = 0  # rows given to write_rows and not yet encoded: the first of _kept_steps, _t, _rows
@@ -139,6 +156,8 @@ class TraceWriter(ChunkedMcapFile):
             "description": "scenario events, controller decisions, disturbances, the end of the run"})
         self._scene = None
         if scene is not None and all(n in index for n in needed_signals()):
+            if self._live is not None:  # the standing entities again now and then, for a viewer that joins late
+                scene = replace(scene, repeat_every=scene.every * LIVE_REPEAT_FRAMES)
             self._scene = SceneWriter(self._context, index, scene)
         # what a row adds to a chunk, to flush one at about chunk_size; room for a chunk's rows
         self._row_bytes = sum(4 + 8 * ch.width for ch in self._signals.values() if ch.columns is not None) / \
@@ -289,7 +308,7 @@ class TraceWriter(ChunkedMcapFile):
         text = action
         if command is not None:
             msg["command"] = dict(command)
-            text += f" -> {_command_text(command)}"
+            text += f" -> {command_text(command)}"
         self._json_message(CONTROLLER_CHANNEL.topic, t, msg)
         self.write_log(t, "info", source, text)
 
@@ -329,24 +348,31 @@ class TraceWriter(ChunkedMcapFile):
             except BaseException as e:  # the trace is still finished, saying so; raised again below
                 failure = e
                 status, error = "failed", f"writing the trace's rows: {type(e).__name__}: {e}"
-            if self._stream.error is not None:  # the file failed: it ends with the last whole record, and stays .part
-                raise self._stream.error
+            if self._stream is not None and self._stream.error is not None:
+                raise self._stream.error  # the file failed: it ends with the last whole record, and stays .part
             level = {"complete": "info", "stopped": "info", "interrupted": "warning"}.get(status, "error")
             self.write_log(self._last_ns / 1e9, level, "run", f"run {status}" + (f": {error}" if error else ""))
             self.add_metadata("run_end", {"status": status, "error": error or ""})
             self._whole(lambda: self._call(self._w.close))
-            self._stream._do(lambda: os.fsync(self._file.fileno()))
+            if self._file is not None:
+                self._stream._do(lambda: os.fsync(self._file.fileno()))
         finally:
-            if self._scene is not None:
-                self._scene.close()
-            for ch in list(self._signals.values()) + list(self._json.values()):
-                ch.channel.close() if isinstance(ch, _Signals) else ch.close()
-            self._log_channel.close()
-            self._file.close()
-        os.replace(self.part_path, self.path)
+            # a live view keeps them advertised, the last state on view, until its next run or its end
+            self._live.retire(self._close_channels) if self._live is not None else self._close_channels()
+            if self._file is not None:
+                self._file.close()
+        if self._file is not None:
+            os.replace(self.part_path, self.path)
         self.finished = True
         if failure is not None:
             raise failure
+
+    def _close_channels(self) -> None:
+        if self._scene is not None:
+            self._scene.close()
+        for ch in list(self._signals.values()) + list(self._json.values()):
+            ch.channel.close() if isinstance(ch, _Signals) else ch.close()
+        self._log_channel.close()
 
     def __enter__(self):
         return self
@@ -362,25 +388,6 @@ class TraceWriter(ChunkedMcapFile):
 
 def _metadata_record(data: Mapping[str, Any]) -> dict[str, str]:
     return {str(k): v if isinstance(v, str) else json.dumps(v) for k, v in data.items()}
-
-
-def _command_text(command: Mapping[str, Any]) -> str:
-    """A CPG command as a short line: 'A = [10, 15, 20, 25] deg, lags = [30, 15, 15] deg, f = 1 Hz'."""
-    def nums(v):
-        return "[" + ", ".join(format(float(x), ".4g") for x in v) + "]" if isinstance(v, (list, tuple)) \
-            else format(float(v), ".4g")
-    names = {"amplitudes_deg": ("A", " deg"), "phase_lags_deg": ("lags", " deg"), "frequency": ("f", " Hz"),
-             "offsets_deg": ("offsets", " deg")}
-    parts = []
-    for k, v in command.items():
-        if k == "offsets_deg" and isinstance(v, (list, tuple)) and not any(v):
-            continue
-        label, unit = names.get(k, (k, ""))
-        try:
-            parts.append(f"{label} = {nums(v)}{unit}")
-        except (TypeError, ValueError):
-            parts.append(f"{label} = {v}")
-    return ", ".join(parts)
 
 
 __all__ = ["TraceWriter"]

@@ -41,8 +41,9 @@ def agent_controller_table(agent: str | Path, online_learning: bool, seed: int =
 
 
 def adapt(scenario: Scenario | str | Path, agent: str | Path, out_dir: str | Path, seed: int = 0,
-          every: int | None = None, start: str | None = None, on_period=None):
-    """Swim `scenario` with `agent` learning online; returns the run's `RunResult`."""
+          every: int | None = None, start: str | None = None, on_period=None, live=None):
+    """Swim `scenario` with `agent` learning online; returns the run's `RunResult` (`live`:
+    an io.live.LiveView, as `run_scenario`'s)."""
     from ..single_run.controllers import AgentController
     from ..single_run.run import run_scenario
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
@@ -61,7 +62,7 @@ def adapt(scenario: Scenario | str | Path, agent: str | Path, out_dir: str | Pat
             files.append(plot_decisions(controller.decisions, out / "adaptation.png", sc))
         return files
     return run_scenario(sc, out, on_period=on_period, controller=controller, metadata={"adaptation": settings},
-                        finish=finish, outputs=ADAPT_OUTPUTS)
+                        finish=finish, outputs=ADAPT_OUTPUTS, live=live)
 
 
 def plot_decisions(decisions: list[dict], png: Path, sc: Scenario) -> Path:

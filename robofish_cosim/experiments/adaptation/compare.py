@@ -249,19 +249,20 @@ def _label(sc: Scenario, t: float) -> str:
 
 def compare(scenario: Scenario | str | Path, agent: str | Path, seed: int = 0, fraction: float = DEFAULT_FRACTION,
             final_periods: int = DEFAULT_FINAL_PERIODS, out_dir: str | Path | None = None,
-            progress=None) -> Comparison:
+            progress=None, live=None) -> Comparison:
     """Run the four controllers (module docstring); writes comparison.json / .csv / .png
     into `out_dir`.  `progress(line)`, if given, gets a line as each controller starts and
-    finishes."""
+    finishes.  `live`: an io.live.LiveView that shows each of the four swims in turn (as
+    `run_scenario`'s; no trace is written)."""
     check_recovery_settings(fraction, final_periods)
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     agent = Path(agent)
     runs, optimised, every = _controllers(sc, agent, seed)
     if out_dir is None:
-        return _compare(sc, runs, optimised, every, seed, fraction, final_periods, progress)
+        return _compare(sc, runs, optimised, every, seed, fraction, final_periods, progress, live)
     out = Path(out_dir)
     with OutputFolder(out, COMPARE_OUTPUTS):  # checked and locked before the four runs
-        result = _compare(sc, runs, optimised, every, seed, fraction, final_periods, progress)
+        result = _compare(sc, runs, optimised, every, seed, fraction, final_periods, progress, live)
         write_json(out / "comparison.json", result.to_json())
         with atomic_path(out / "comparison.csv") as tmp:
             write_csv(result, tmp)
@@ -269,7 +270,7 @@ def compare(scenario: Scenario | str | Path, agent: str | Path, seed: int = 0, f
     return result
 
 
-def _compare(sc, runs, optimised, every, seed, fraction, final_periods, progress=None) -> Comparison:
+def _compare(sc, runs, optimised, every, seed, fraction, final_periods, progress=None, live=None) -> Comparison:
     from ..single_run.run import run_scenario
     logs = {}
     first = {name: c.first_decision for name, (_, c) in runs.items() if hasattr(c, "first_decision")}
@@ -279,7 +280,7 @@ def _compare(sc, runs, optimised, every, seed, fraction, final_periods, progress
         t0 = time.perf_counter()
         log = PeriodLog(controller)
         with tempfile.TemporaryDirectory() as tmp:
-            run_scenario(scn, tmp, trace=False, plots=False, controller=log)
+            run_scenario(scn, tmp, trace=False, plots=False, controller=log, live=live)
         logs[name] = log.arrays()
         if progress is not None:
             progress(f"[{k}/{len(runs)}] {name}: done, {len(log.t)} periods in {time.perf_counter() - t0:.1f} s")
@@ -355,10 +356,10 @@ def plot_comparison(result: Comparison, png: Path, every: int) -> Path:
     return png
 
 
-def main(args) -> int:
+def main(args, live=None) -> int:
     out = args.out or f"out/compare_{Path(args.scenario).stem}"
     result = compare(args.scenario, args.agent, args.seed, args.fraction, args.final_periods, out,
-                     progress=lambda line: print(line, flush=True))
+                     progress=lambda line: print(line, flush=True), live=live)
     print(format_table(result))
     for name in ("comparison.json", "comparison.csv", "comparison.png"):
         print(f"wrote {Path(out) / name}")

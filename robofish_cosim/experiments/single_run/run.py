@@ -47,6 +47,7 @@ from ...cosim.body import BodyGeometry
 from ...io.disturbance_trace import DisturbanceTrace
 from ...io.metric_channels import MetricChannels
 from ...io.scene import SceneSpec
+from ...io.live import PACE_SECONDS, LiveView
 from ...io.trace import TraceWriter
 from ...outputs import OutputFolder, StagedFile, write_json
 from ...scenario import MAX_DURATION, Scenario, load_scenario
@@ -55,6 +56,7 @@ from ...scenario.schema import run_budget_problem
 from .controllers import make_controller
 from ..execution.interrupts import SigintGuard
 from .run_summary import _summary, _summary_bytes
+from .reuse import reuse_system, system_key  # noqa: F401 (system_key: the run's, for its callers)
 from .run_warnings import FMUWarnings, scenario_warnings
 from .trace_fields import _fmpy_version, _recorded_fields, _typed_fields
 
@@ -88,7 +90,8 @@ def check_duration(duration, comm_step: float, flag: str = "--duration") -> floa
 def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path, duration: float | None = None,
                  trace: bool = True, plots: bool = True, controller=None, metadata: dict | None = None,
                  finish: Callable[[Path], list[Path]] | None = None, outputs: Iterable[str] = (),
-                 on_period: Callable[[float], None] | None = None, system: PikeSystem | None = None) -> RunResult:
+                 on_period: Callable[[float], None] | None = None, system: PikeSystem | None = None,
+                 live: LiveView | None = None) -> RunResult:
     """Run `scenario` (or a scenario file) into `out_dir`; see the module docstring.
     `controller`: use this controller object instead of the one the scenario names;
     `metadata`: more trace metadata records (name -> dict); `finish(out_dir)`: after a
@@ -97,7 +100,8 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path, duration:
     `on_period(t)`: called after each swimming period with the simulated time (a progress bar);
     `system`: a PikeSystem built with this scenario's `system_arguments()` to reuse (a worker
     running many points, experiments/execution/executor.py): reset to the scenario's parameters and
-    start command, its hooks and FMU messages cleared, not closed.
+    start command, its hooks and FMU messages cleared, not closed; `live`: serve the trace's
+    channels there (also with trace=False) and pace the swim to its `realtime` (io/live.py).
     Bad input (duration, scenario, controller, output folder) raises before anything is written."""
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if duration is not None:
@@ -113,7 +117,7 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path, duration:
         if own:
             system = PikeSystem(**sc.system_arguments())  # a bad FMU file fails before the output folder is touched
         else:
-            _reuse(system, sc)
+            reuse_system(system, sc)
         try:
             too_much = run_budget_problem(sc.duration, sc.comm_step, len(system.master.signals))
             if too_much:
@@ -122,30 +126,13 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path, duration:
             if sigint.count:
                 raise KeyboardInterrupt
             with OutputFolder(out, RUN_OUTPUTS + tuple(outputs)):
-                return _Run(sc, out, system, controller, sigint, wall0).execute(trace, plots, metadata, finish,
-                                                                                on_period)
+                return _Run(sc, out, system, controller, sigint, wall0, live).execute(trace, plots, metadata,
+                                                                                      finish, on_period)
         finally:
             if own:
                 system.close()
             else:
                 system.master.clear_hooks()
-
-
-def system_key(sc: Scenario) -> tuple:
-    """What a PikeSystem is built from apart from parameters and the start command: runs of
-    scenarios with equal keys can share one system (`run_scenario(system=...)`)."""
-    return (repr(sc.system), sc.comm_step, sc.scheme, sc.input_derivatives)
-
-
-def _reuse(system: PikeSystem, sc: Scenario) -> None:
-    m = system.master
-    built_for = (sc.system.with_files({"pike": None, "ncpg": None}), sc.comm_step, sc.scheme, sc.input_derivatives)
-    if (system.description, m.step_size, m.scheme, m.input_derivatives) != built_for:
-        raise ValueError(f"{sc.source}: the system given to reuse was built for another system, step or scheme")
-    m.clear_hooks()
-    for f in m.fmus:
-        f.messages.clear()  # FMUWarnings reads them from the start
-    system.reset(sc.cpg, parameters={n: sc.parameters.get(n, {}) for n in m.names})
 
 
 @dataclass
@@ -171,9 +158,10 @@ class _Run:
     """One run in its output folder: the system, the controller, the trace, the rows
     computed so far, and the outcome."""
 
-    def __init__(self, sc: Scenario, out: Path, system: PikeSystem, controller, sigint: SigintGuard, wall0: float):
-        self.sc, self.out, self.system, self.controller, self.sigint, self.wall0 = \
-            sc, out, system, controller, sigint, wall0
+    def __init__(self, sc: Scenario, out: Path, system: PikeSystem, controller, sigint: SigintGuard, wall0: float,
+                 live: LiveView | None = None):
+        self.sc, self.out, self.system, self.controller, self.sigint, self.wall0, self.live = \
+            sc, out, system, controller, sigint, wall0, live
         self.started = _time.strftime("%Y-%m-%dT%H:%M:%S%z")
         self.summary_file = StagedFile(out / "summary.json")
         write_json(self.summary_file.path, {
@@ -196,8 +184,8 @@ class _Run:
     def execute(self, trace: bool, plots: bool, metadata, finish, on_period) -> RunResult:
         try:
             self.fmu_warnings.collect(0.0)
-            if trace:
-                self.open_trace(metadata)
+            if trace or self.live is not None:
+                self.open_trace(metadata, trace)
             self.install_schedule()
             self.swim(on_period)
         except KeyboardInterrupt as e:
@@ -211,7 +199,7 @@ class _Run:
                 self.writer.close(self.outcome.status, self.outcome.error)
         pending = self.outcome.pending
         if pending is not None:
-            if isinstance(pending, KeyboardInterrupt) and self.writer is not None:
+            if isinstance(pending, KeyboardInterrupt) and self.writer is not None and self.writer.path is not None:
                 pending.add_note(f"{self.out / 'summary.json'} ({self.outcome.status}) and "
                                  f"{self.writer.current_path} hold what was computed")
             raise pending
@@ -224,13 +212,13 @@ class _Run:
 
     # ------------------------------------------------------------------ the four steps
 
-    def open_trace(self, metadata) -> None:
+    def open_trace(self, metadata, file: bool = True) -> None:
         sc, m = self.sc, self.system.master
         fmus = {n: {"guid": f.guid, "path": str(f.path), "model": f.model_name} for n, f in zip(m.names, m.fmus)}
         body = BodyGeometry.of_system(self.system)
         scene = SceneSpec.at_rates(body, self.system.comm_step)
-        self.writer = TraceWriter(self.out / "trace.mcap", m.signal_index, decimation=sc.decimation,
-                                  scene=scene,
+        self.writer = TraceWriter(self.out / "trace.mcap" if file else None, m.signal_index,
+                                  decimation=sc.decimation, scene=scene, live=self.live,
                                   values=_typed_fields(m), strings=m.strings.texts,
                                   recorded=_recorded_fields(m, sc.system.record), metadata={
             "scenario": {"name": sc.name, "source": sc.source, "settings": sc.settings(), "toml": sc.text},
@@ -277,6 +265,9 @@ class _Run:
         sc, system, m = self.sc, self.system, self.system.master
         h = system.comm_step
         n_total = system.steps_for(sc.duration)
+        pacer = None if self.live is None else self.live.pacer()
+        if pacer is not None:  # stepped in pieces, each one's rows to the live view before the wait
+            pacer.start(system.time)
         while m.step_index < n_total:
             if self.sigint.count:  # Ctrl-C: stop at the end of the period
                 raise KeyboardInterrupt
@@ -284,13 +275,22 @@ class _Run:
             n = min(period_steps, n_total - m.step_index)
             k0 = m.step_index
             rows = np.empty((n, len(m.signals)))
+            piece = n if pacer is None else max(1, int(round(PACE_SECONDS / h)))
+            kept = done = 0  # rows of the period given to _keep, and stepped
             try:
                 with self.sigint.interruptible(2):
-                    done = m.step(n, record=rows)
+                    while True:  # once, unless paced
+                        done += m.step(min(piece, n - done), record=rows[done:done + piece])
+                        if done == n or m.end is not None or pacer is None:
+                            break
+                        self._keep(k0 + kept, rows[kept:done])
+                        kept = done
+                        if not self.sigint.count:
+                            pacer.wait(system.time)
             except BaseException:
-                self._keep(k0, rows[:m.step_index - k0])
+                self._keep(k0 + kept, rows[kept:m.step_index - k0])
                 raise
-            self._keep(k0, rows[:done])
+            self._keep(k0 + kept, rows[kept:done])
             if m.end is not None:  # an FMU ended the run (fmi2Discard)
                 self.fmu_warnings.collect(system.time)
                 self.outcome = _Outcome("stopped", m.end.message)
@@ -353,7 +353,8 @@ class _Run:
                 outcome.failed("writing the outputs", e)
         self.fmu_warnings.collect(system.time)
         summary = _summary(sc, system, t, rows, outcome.status, outcome.error, _time.perf_counter() - self.wall0,
-                           self.started, ([writer.path.name] if writer is not None else []) + [p.name for p in files],
+                           self.started, ([writer.path.name] if writer is not None and writer.path is not None else [])
+                           + [p.name for p in files],
                            self.warnings + self.fmu_warnings.list())
         if system.master.end is not None:
             summary["end"] = system.master.end.as_dict()
