@@ -158,27 +158,46 @@ def test_realtime_paces_the_swim_to_the_wall_clock(watched):
     assert 0.2 < simulated / wall < 1.5  # --realtime 1; unpaced it swims several times faster
 
 
-def test_the_pacer_sleeps_until_the_simulated_time_is_due():
+def _fake_time():
+    """A clock and a sleep that advances it, recording each sleep."""
     now, slept = [100.0], []
-    pacer = Pacer(2.0, clock=lambda: now[0], sleep=slept.append)
+
+    def sleep(dt):
+        slept.append(dt)
+        now[0] += dt
+    return now, slept, (lambda: now[0]), sleep
+
+
+def test_the_pacer_sleeps_until_the_simulated_time_is_due():
+    now, slept, clock, sleep = _fake_time()
+    pacer = Pacer(2.0, clock=clock, sleep=sleep)
     pacer.start(0.0)
     now[0] = 100.1
     pacer.wait(1.0)  # due at 100.5
-    assert slept == [pytest.approx(0.4)]
+    assert sum(slept) == pytest.approx(0.4) and max(slept) <= live_module.SLEEP_SLICE
+    assert now[0] == pytest.approx(100.5)
+    del slept[:]
     now[0] = 105.0  # a slow stretch: 4 s behind
     pacer.wait(2.0)
-    assert len(slept) == 1  # no sleep, and no burst afterwards to catch up
     pacer.wait(3.0)
-    now[0] = 105.0
+    assert slept == []  # no sleep, and no burst afterwards to catch up: at most MAX_LAG behind
     pacer.wait(4.0)
-    assert slept[1:] == [pytest.approx(live_module.MAX_LAG)]
+    assert sum(slept) == pytest.approx(live_module.MAX_LAG)
+
+
+def test_a_long_wait_is_slept_in_slices_and_stops_on_request():
+    now, slept, clock, sleep = _fake_time()
+    pacer = Pacer(0.001, clock=clock, sleep=sleep)  # a simulated ms per wall-clock second
+    pacer.start(0.0)
+    pacer.wait(0.05, stop=lambda: len(slept) >= 3)  # due 50 s later: a Ctrl-C after three slices
+    assert slept == [pytest.approx(live_module.SLEEP_SLICE)] * 3
 
 
 def test_a_paced_live_run_writes_the_trace_of_an_unpaced_one(tmp_path, monkeypatch):
     """Stepping in pieces for the pacing changes no message (the live view adds only the scene's
     repeats, once a simulated second); the waits come every PACE_SECONDS."""
     waits = []
-    monkeypatch.setattr(Pacer, "wait", lambda self, t: waits.append(t))
+    monkeypatch.setattr(Pacer, "wait", lambda self, t, stop: waits.append(t))
     run_scenario(CALM, tmp_path / "plain", duration=1.0, plots=False)
     with LiveView(port=0, realtime=1.0, stderr=sys.stderr) as live:
         run_scenario(CALM, tmp_path / "live", duration=1.0, plots=False, live=live)

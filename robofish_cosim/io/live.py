@@ -30,6 +30,7 @@ REALTIME_RANGE = (1e-3, 1e3)  # simulated seconds per wall-clock second accepted
 MAX_HOLD = 3600.0  # s, --live-hold
 FLUSH_SECONDS = 0.1  # wall time between the writer's flushes when live (the view's update rate, 10 Hz)
 PACE_SECONDS = 0.05  # simulated time between two pacing waits (the swim is stepped in pieces this long)
+SLEEP_SLICE = 0.1  # s: the longest sleep between two looks at whether to stop waiting
 MAX_LAG = 0.5  # s of wall time the pacing may fall behind before it stops trying to catch up
 REPEAT_FRAMES = 20  # scene frames between repeats of /scene/body and /scene/current (1 s at 20 Hz)
 BACKLOG = 65536  # messages queued per client before the oldest is dropped (foxglove-sdk's default: 1024)
@@ -62,14 +63,16 @@ class Pacer:
     def start(self, t: float) -> None:
         self._wall0, self._t0 = self._clock(), t
 
-    def wait(self, t: float) -> None:
-        """Return when simulated time `t` is due on the wall clock."""
+    def wait(self, t: float, stop: Callable[[], bool] = lambda: False) -> None:
+        """Return when simulated time `t` is due on the wall clock, or soon after `stop()`
+        turns true (a Ctrl-C: the wait is slept in slices of at most SLEEP_SLICE)."""
         now = self._clock()
         due = self._wall0 + (t - self._t0) / self.factor
-        if due > now:
-            self._sleep(due - now)
-        elif now - due > MAX_LAG:
+        if now - due > MAX_LAG:
             self._wall0 += now - due - MAX_LAG
+        while due > now and not stop():
+            self._sleep(min(due - now, SLEEP_SLICE))
+            now = self._clock()
 
 
 class LiveView:

@@ -285,8 +285,7 @@ class _Run:
                             break
                         self._keep(k0 + kept, rows[kept:done])
                         kept = done
-                        if not self.sigint.count:
-                            pacer.wait(system.time)
+                        pacer.wait(system.time, stop=lambda: self.sigint.count > 0)
             except BaseException:
                 self._keep(k0 + kept, rows[kept:m.step_index - k0])
                 raise
