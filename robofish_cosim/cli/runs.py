@@ -80,9 +80,9 @@ def _live_arguments(p: argparse.ArgumentParser) -> None:
                                           "(docs/foxglove.md, 'Live view')")
     g.add_argument("--live", action="store_true", help="serve the trace's channels over the Foxglove WebSocket "
                                                       "protocol (foxglove-sdk), also with --no-trace")
-    g.add_argument("--live-host", default=DEFAULT_HOST, help="address to listen on (default %(default)s: this "
+    g.add_argument("--live-host", default=DEFAULT_HOST, metavar="HOST", help="address to listen on (default %(default)s: this "
                                                               "machine only)")
-    g.add_argument("--live-port", type=int, default=DEFAULT_PORT,
+    g.add_argument("--live-port", type=int, default=DEFAULT_PORT, metavar="PORT",
                    help="TCP port (default %(default)s; 0: a free one, printed as 'live view: ws://HOST:PORT')")
     g.add_argument("--live-hold", type=float, default=0.0, metavar="SECONDS",
                    help="keep serving the last state this long after the end (default 0)")

@@ -94,7 +94,8 @@ class LiveView:
             self.server = foxglove.start_server(name="robofish", host=host, port=port, context=self.context,
                                                 message_backlog_size=BACKLOG)
         except Exception as e:  # (foxglove-sdk raises its own error type: e.g. the port is taken)
-            raise InputError(f"--live-host {host} --live-port {port}: cannot listen there: {e}") from None
+            raise InputError(f"--live-host {host} --live-port {port}: cannot listen there ({e}): expected a free "
+                             "port on an address of this machine (--live-port 0 picks a free one)") from None
         self.url = f"ws://{'[' + host + ']' if ':' in host else host}:{self.server.port}"
         out = sys.stderr if stderr is None else stderr
         print(f"live view: {self.url}", file=out, flush=True)
