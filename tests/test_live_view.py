@@ -27,7 +27,7 @@ websockets = pytest.importorskip("websockets")
 
 CALM = str(SCENARIO_DIR / "calm.toml")
 SUBPROTOCOL = "foxglove.sdk.v1"  # foxglove-sdk's name of the Foxglove WebSocket protocol (v1)
-MESSAGE_DATA = 1  # the server's binary opcode of a message
+MESSAGE_DATA, TIME = 1, 2  # the server's binary opcodes: a message, the server's clock
 MAX_MESSAGES = 50_000
 TIMEOUT = 90.0  # s for the whole exchange: a loaded machine starts the verb slowly
 
@@ -51,12 +51,13 @@ async def _watch(argv: list[str]):
     """Start `robofish *argv`, connect to the URL it prints, subscribe to every channel it
     advertises and collect the messages until the server closes the connection.
     Returns the advertised channels (topic -> advertisement), the messages as
-    (topic, log_time, payload, receive time), the verb's status and its stderr."""
+    (topic, log_time, payload, receive time, the server's clock then), the server's
+    capabilities, the verb's status and its stderr."""
     proc = await asyncio.create_subprocess_exec(sys.executable, "-m", "robofish_cosim.cli", *argv, cwd=ROOT,
                                                 stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE)
     loop = asyncio.get_running_loop()
     deadline = loop.time() + TIMEOUT
-    advertised, received, err = {}, [], b""
+    advertised, received, err, clock, capabilities = {}, [], b"", None, []
     try:
         while True:
             line = await asyncio.wait_for(proc.stderr.readline(), deadline - loop.time())
@@ -76,6 +77,8 @@ async def _watch(argv: list[str]):
                     break
                 if isinstance(frame, str):
                     msg = json.loads(frame)
+                    if msg["op"] == "serverInfo":
+                        capabilities = msg["capabilities"]
                     if msg["op"] == "advertise":
                         subscriptions = []
                         for ch in msg["channels"]:
@@ -95,14 +98,19 @@ async def _watch(argv: list[str]):
                             {"id": subscription, "channelId": channel}]}))
                 elif frame[0] == MESSAGE_DATA:
                     subscription, log_time = struct.unpack_from("<IQ", frame, 1)
-                    received.append((by_subscription[subscription], log_time, bytes(frame[13:]), time.monotonic()))
+                    received.append((by_subscription[subscription], log_time, bytes(frame[13:]), time.monotonic(),
+                                     clock))
+                elif frame[0] == TIME:
+                    (now,) = struct.unpack_from("<Q", frame, 1)
+                    assert clock is None or now >= clock, (clock, now)  # the clock never goes back in one run
+                    clock = now
         status = await asyncio.wait_for(proc.wait(), deadline - loop.time())
         err += await proc.stderr.read()
     finally:
         if proc.returncode is None:
             proc.kill()
             await proc.wait()
-    return advertised, received, status, err.decode()
+    return advertised, received, capabilities, status, err.decode()
 
 
 def _schema_bytes(ch: dict) -> bytes:
@@ -115,8 +123,9 @@ def watched(tmp_path_factory):
     out = tmp_path_factory.mktemp("live") / "out"
     argv = ["run", CALM, "--out", str(out), "--duration", "3", "--quiet", "--live", "--live-port", "0",
             "--realtime", "1", "--live-hold", "1"]
-    advertised, received, status, err = asyncio.run(_watch(argv))
+    advertised, received, capabilities, status, err = asyncio.run(_watch(argv))
     assert status == 0, err
+    assert "time" in capabilities
     return out, advertised, received
 
 
@@ -137,7 +146,7 @@ def test_the_live_messages_are_the_traces(watched):
     out, _, received = watched
     _, messages = trace_file(out / "trace.mcap")
     live = defaultdict(list)
-    for topic, log_time, payload, _ in received:
+    for topic, log_time, payload, _, _ in received:
         live[topic].append((log_time, payload))
     assert {"/signals", "/tf", "/joint_states", "/scene/body", "/metrics/point"} <= set(live)
     assert len(live["/signals"]) > 100  # most of 3 s at 100 Hz: the client joined early
@@ -149,9 +158,21 @@ def test_the_live_messages_are_the_traces(watched):
     assert b"run complete" in live["/log"][-1][1]
 
 
+def test_the_server_clock_is_the_simulated_time(watched):
+    """A viewer stamps what it receives with the server's clock: it is set to a row's time
+    before the row's messages go out (so a plot counts simulated seconds), and they reach
+    the client within the writer's hand-over interval of it (0.1 s of wall time at
+    --realtime 1; the clock and the data travel in separate queues of foxglove-sdk)."""
+    _, _, received = watched
+    signals = [(log_time, clock) for topic, log_time, _, _, clock in received if topic == "/signals"]
+    off = [(log_time, clock) for log_time, clock in signals if clock is None or abs(clock - log_time) > 0.5e9]
+    assert not off, off[:5]
+    assert sum(clock >= log_time for log_time, clock in signals) > 0.9 * len(signals)
+
+
 def test_realtime_paces_the_swim_to_the_wall_clock(watched):
     _, _, received = watched
-    signals = [(log_time, at) for topic, log_time, _, at in received if topic == "/signals"]
+    signals = [(log_time, at) for topic, log_time, _, at, _ in received if topic == "/signals"]
     simulated = (signals[-1][0] - signals[0][0]) / 1e9
     wall = signals[-1][1] - signals[0][1]
     assert simulated > 2.0

@@ -10,7 +10,8 @@ simulated time (the scene repeats them, io/scene.py `repeat_every`; the trace ha
 repeats too).  The channels of a run stay advertised after its end, until the next run opens (`compare`
 swims four) or the server stops (after `hold` seconds): a viewer keeps the last state.
 The server listens on 127.0.0.1 unless another host is asked for, which is then said on
-stderr.  Message times are simulation time (ns), as in the trace.
+stderr.  Message times are simulation time (ns), as in the trace, and the server
+publishes the simulated time as the viewer's clock (the protocol's "time" capability).
 """
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ import time as _time
 from typing import Callable
 
 import foxglove
+from foxglove.websocket import Capability
 
 from ..errors import InputError
 
@@ -92,7 +94,7 @@ class LiveView:
         self.context = foxglove.Context()
         try:
             self.server = foxglove.start_server(name="robofish", host=host, port=port, context=self.context,
-                                                message_backlog_size=BACKLOG)
+                                                capabilities=[Capability.Time], message_backlog_size=BACKLOG)
         except Exception as e:  # (foxglove-sdk raises its own error type: e.g. the port is taken)
             raise InputError(f"--live-host {host} --live-port {port}: cannot listen there ({e}): expected a free "
                              "port on an address of this machine (--live-port 0 picks a free one)") from None
@@ -104,6 +106,12 @@ class LiveView:
                   "sees the run", file=out, flush=True)
         self._retired: list[Callable[[], None]] = []
         self.closed = False
+
+    def clock(self, ns: int) -> None:
+        """The viewer's clock to simulated time `ns` (the writer's, before it hands over the rows
+        up to then): a viewer stamps what it receives with it, so that its plots count
+        simulated seconds, as with the file, and a new run's t = 0 restarts its view."""
+        self.server.broadcast_time(int(ns))
 
     def pacer(self) -> Pacer | None:
         """A new run's pacing (None when not paced)."""

@@ -272,6 +272,8 @@ class TraceWriter(ChunkedMcapFile):
         step_index, t, rows = self._kept_steps[:k], self._kept_t[:k], self._kept_rows[:k]
         if k:
             all_ns = np.rint(t * 1e9).astype(np.int64)
+            if self._live is not None:  # the viewer's clock at the newest row first (io/live.py)
+                self._live.clock(int(all_ns[-1]))
             ts, rs, ns = self._keep(step_index, t, rows, all_ns)
             if len(ts):
                 ns = ns.tolist()
