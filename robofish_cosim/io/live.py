@@ -7,8 +7,9 @@ its channels in that context and opens its MCAP writer on it too, so that one `l
 of a channel reaches both sinks: the file and the live view cannot differ by a byte.
 A viewer that connects late gets the body and the current's arrow within a second of
 simulated time (the scene repeats them, io/scene.py `repeat_every`; the trace has the
-repeats too).  The channels of a run stay advertised after its end, until the next run opens (`compare`
-swims four) or the server stops (after `hold` seconds): a viewer keeps the last state.
+repeats too).  The channels of a run stay advertised after its end, until the next run
+opens (`compare` swims four) or the server stops (after `hold` seconds): a viewer keeps
+the last state.
 The server listens on 127.0.0.1 unless another host is asked for, which is then said on
 stderr.  Message times are simulation time (ns), as in the trace, and the server
 publishes the simulated time as the viewer's clock (the protocol's "time" capability).
