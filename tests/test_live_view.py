@@ -273,3 +273,25 @@ def test_a_taken_port_is_one_line(capsys):
         port = first.server.port
         with pytest.raises(InputError, match=rf"--live-port {port}: cannot listen there"):
             LiveView(port=port)
+
+
+def test_another_host_than_loopback_is_said_on_stderr(monkeypatch, capsys):
+    """(foxglove-sdk's server faked: the test binds nothing but loopback.)"""
+    asked = {}
+
+    class Server:
+        port = 9000
+
+        def stop(self):
+            asked["stopped"] = True
+    monkeypatch.setattr(live_module.foxglove, "start_server", lambda **kw: asked.update(kw) or Server())
+    with LiveView(host="192.0.2.7", port=9000):
+        pass
+    err = capsys.readouterr().err.splitlines()
+    assert err[0] == "live view: ws://192.0.2.7:9000"
+    assert "listening on 192.0.2.7, not only on this machine" in err[1]
+    assert asked["host"] == "192.0.2.7" and asked["stopped"]
+    with LiveView(port=9000):
+        pass
+    assert capsys.readouterr().err.splitlines() == ["live view: ws://127.0.0.1:9000"]
+    assert asked["host"] == "127.0.0.1"
