@@ -69,7 +69,8 @@ def run_point(job: PointJob) -> dict:
     returns the run's status, error and summary.  Raises if the run could not start."""
     from ...scenario import parse_scenario
     from ..execution.worker_process import drop_worker_resource, worker_resource
-    from ..single_run.run import run_scenario, system_key
+    from ..single_run.reuse import system_key
+    from ..single_run.run import run_scenario
     sc = parse_scenario(job.doc, job.source, Path(job.base_dir))
     key = ("PikeSystem",) + system_key(sc)
 

@@ -56,7 +56,7 @@ from ...scenario.schema import run_budget_problem
 from .controllers import make_controller
 from ..execution.interrupts import SigintGuard
 from .run_summary import _summary, _summary_bytes
-from .reuse import reuse_system, system_key  # noqa: F401 (system_key: the run's, for its callers)
+from .reuse import reuse_system
 from .run_warnings import FMUWarnings, scenario_warnings
 from .trace_fields import _fmpy_version, _recorded_fields, _typed_fields
 
