@@ -60,6 +60,17 @@ from robofish_cosim.experiments.optimisation import constraints, optima, optima_
 from robofish_cosim.outputs import write_text
 
 NOTES_MARKER = "<!-- notes below this line are kept when studies/results.py regenerates the file -->"
+#: the marker of pages written before the studies left docs/ (still read, so their notes are kept)
+OLD_NOTES_MARKERS = ("<!-- notes below this line are kept when docs/results.py regenerates the file -->",)
+
+
+def split_notes(text: str) -> tuple[str, str]:
+    """(the generated part, the notes below the marker: "" without one), for either marker."""
+    for marker in (NOTES_MARKER, *OLD_NOTES_MARKERS):
+        if marker in text:
+            head, notes = text.split(marker, 1)
+            return head, notes
+    return text, ""
 
 
 def run(configs, seeds: int, budget: optima.Budget, progress=print, executor=None,
@@ -182,7 +193,7 @@ def markdown(sections, rows, png_name: str | None, csv_name: str, notes: str = "
 def kept_run_lines(text: str) -> dict[str, str]:
     """Per configuration, the run line of its section in an existing results.md; for a
     file written before sections had one, the file's own command and machine lines."""
-    text = text.split(NOTES_MARKER, 1)[0]
+    text = split_notes(text)[0]
     out: dict[str, str] = {}
     for m in re.finditer(r"^## Configuration `([^`]+)`\n(.*?)(?=^## |\Z)", text, re.S | re.M):
         line = next((ln for ln in m.group(2).splitlines() if ln.startswith(RUN_PREFIX)), None)
@@ -212,8 +223,7 @@ def machine() -> str:
 def kept_notes(path: Path) -> str:
     if not path.is_file():
         return ""
-    text = path.read_text()
-    return text.split(NOTES_MARKER, 1)[1] if NOTES_MARKER in text else ""
+    return split_notes(path.read_text())[1]
 
 
 def section_configuration(name: str) -> optima.ModelConfiguration:

@@ -253,6 +253,18 @@ def test_results_script_runs_end_to_end_for_one_servo_preset(tmp_path):
     assert "## Configuration `standard`" not in md.read_text()
 
 
+def test_results_script_keeps_the_notes_of_a_page_written_before_the_studies_moved(tmp_path):
+    """A results.md whose marker still names docs/results.py keeps its hand-written notes,
+    under today's marker."""
+    old_marker = docs_results().OLD_NOTES_MARKERS[0]
+    md = tmp_path / "results.md"
+    md.write_text("old tables\n" + old_marker + "\n## Reading (by hand)\n\nkept\n")
+    assert docs_results().kept_notes(md) == "\n## Reading (by hand)\n\nkept\n"
+    head, notes = docs_results().split_notes("tables\n" + docs_results().NOTES_MARKER + "\nmine\n")
+    assert head == "tables\n" and notes == "\nmine\n"
+    assert docs_results().split_notes("no marker\n") == ("no marker\n", "")
+
+
 def test_results_script_reads_the_run_lines_of_an_older_page():
     """A page written before sections had run lines: every section gets the page's command
     and machine; the first runs' `kinematic` is the `paper` configuration."""
