@@ -417,6 +417,24 @@ def test_a_study_db_of_another_tune_file_is_refused(tmp_path, capsys, change, wh
     assert not (out / "trials").exists() and len(stored_study(tmp_path / "a").trials) == 1
 
 
+def test_a_study_db_of_another_program_is_refused_and_left_as_it_was(tmp_path, capsys):
+    import sqlite3
+    out = tmp_path / "out"
+    out.mkdir()
+    con = sqlite3.connect(out / "study.db")
+    con.execute("CREATE TABLE invoices (id INTEGER, total REAL)")
+    con.commit()
+    con.close()
+    before = (out / "study.db").read_bytes()
+    assert cli(["tune", str(tiny(tmp_path, trials=1)), "--out", str(out), "--workers", "1", "--quiet"]) == 2
+    text, err = capsys.readouterr()
+    (line,) = err.strip().splitlines()
+    assert "Traceback" not in text + err and line == (
+        f"robofish tune: --out {out}: {out / 'study.db'}: an SQLite database of another program (tables "
+        "invoices), not an Optuna study; remove it to start again"), line
+    assert (out / "study.db").read_bytes() == before and not (out / "trials").exists()
+
+
 def test_a_study_db_that_is_not_an_optuna_study_is_one_line(tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()

@@ -13,6 +13,25 @@ from ...errors import InputError
 from .tune_file import TuneSpec
 
 STUDY_DB = "study.db"   # not an output moved away by a rerun: the state it resumes from
+#: the tables that make an SQLite file Optuna's storage (any other table: another program's database)
+OPTUNA_TABLES = {"studies", "version_info"}
+
+
+def foreign_tables(path: Path) -> list[str] | None:
+    """The tables of the SQLite file `path` when it is another program's database (it has tables,
+    but not Optuna's); None when it is missing, empty, Optuna's, or not SQLite at all (Optuna says so)."""
+    import sqlite3
+    if not path.is_file():
+        return None
+    try:
+        con = sqlite3.connect(f"file:{path.resolve()}?mode=ro", uri=True)
+        try:
+            tables = sorted(r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'"))
+        finally:
+            con.close()
+    except sqlite3.DatabaseError:
+        return None
+    return tables if tables and not OPTUNA_TABLES <= set(tables) else None
 
 
 def decoded(spec: TuneSpec, params: dict[str, Any]) -> dict[str, Any]:
@@ -34,6 +53,11 @@ class StudyStore:
         from optuna.trial import TrialState
         self.spec, self.path, self.key, self.state = spec, out / STUDY_DB, key, TrialState
         from sqlalchemy.exc import SQLAlchemyError
+        foreign = foreign_tables(self.path)
+        if foreign is not None:  # Optuna would add its tables to it and use it
+            raise InputError(f"--out {out}: {self.path}: an SQLite database of another program (tables "
+                             f"{', '.join(foreign[:5])}{', ...' if len(foreign) > 5 else ''}), not an Optuna "
+                             "study; remove it to start again") from None
         try:  # a file that is not SQLite, or a schema of another Optuna version (RuntimeError)
             self.storage = st = optuna.storages.RDBStorage(f"sqlite:///{self.path.resolve()}")
             names = [s.study_name for s in st.get_all_studies()]
