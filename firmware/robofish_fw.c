@@ -523,7 +523,7 @@ RfStatus rf_cpg_command(RfController *c, const float amplitudes_deg[RF_JOINTS], 
     return RF_OK;
 }
 
-/* robofish_cosim/experiments/controllers.py AgentController.act. */
+/* robofish_cosim/experiments/single_run/controllers.py AgentController.act. */
 RfStatus rf_decide(RfController *c, float mean_u, float v_range, RfDecision *out) {
     if (c == NULL || out == NULL || !finite_in(mean_u, -RF_MAX_SPEED_M_S, RF_MAX_SPEED_M_S) ||
         !finite_in(v_range, 0.0f, RF_MAX_SPEED_M_S))

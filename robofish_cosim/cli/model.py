@@ -52,7 +52,7 @@ def _cpg(args) -> int:
 
 
 def add_parsers(sub) -> None:
-    """build, plot, cpg and calibrate, in `robofish --help`'s order."""
+    """build, new-fmu, plot, cpg and calibrate, in `robofish --help`'s order."""
     from ..paths import FMU_DIR
 
     p = sub.add_parser("build", help="compile the FMUs into fmus/ (build_fmus.py), or your own models (--model-dir)")

@@ -1,7 +1,9 @@
 """Experiments on top of the co-simulation, one subpackage per job a user has:
 
+    execution/             the execution layer under every batch: serially, local worker processes or
+                           Ray; Ctrl-C counted and raised where a run can stop cleanly
     single_run/            one scenario co-simulated (`robofish run`) and what acts during it:
-                           controllers, warnings, Ctrl-C
+                           controllers, warnings, reusing a built system
     adaptation/            online adaptation with a trained agent (`adapt`) and the four-controller
                            comparison (`compare`)
     batch/                 many independent runs on the execution layer (local workers or Ray):

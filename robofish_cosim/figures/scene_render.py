@@ -145,7 +145,6 @@ def _triangles_path(tris: np.ndarray):
 def _hull_path(xy: np.ndarray):
     """The outline of a convex solid's projected points as one filled path (its Delaunay
     triangles, all counter-clockwise); None where they are too few or on a line."""
-    from matplotlib.path import Path as MplPath
     from matplotlib.tri import Triangulation
     xy = np.unique(np.round(xy, 9), axis=0)
     if len(xy) < 3:

@@ -1,6 +1,6 @@
 /* Shared by the C test drivers (state_safety.c, fuzz.c): load one FMU binary with
  * dlopen and describe its variables from a metadata file written by the pytest side
- * (tests/fmi_safety_helpers.py), one variable per line:
+ * (tests/test_fmu_safety.py), one variable per line:
  *     vr type causality variability min max start name
  * type: R (Real), I (Integer) or B (Boolean); causality: parameter | input | output | other;
  * min/max: numbers, or -inf/inf when undeclared.

@@ -4,7 +4,7 @@ process, local worker processes or Ray).
 
 A trial trains DQN once per seed of the file with the trial's DQNConfig (in the file's scenario,
 else the bounded configuration, as `robofish train`) and re-measures each training's best
-parameters in a steady swim (optimisation.steady_record); its objective is the mean over the seeds
+parameters in a steady swim (optimisation/steady.py, steady_record); its objective is the mean over the seeds
 of the steady reward (or net speed, or mean forward speed).
 
 The search runs in batches of `batch` trials: Optuna proposes them (`study.ask`), the execution
@@ -45,7 +45,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agents.tpe import OPTUNA_MISSING, require_optuna  # noqa: F401  (the one check that Optuna is there)
+from agents.tpe import require_optuna
 from ...errors import InputError
 from ...outputs import OutputFolder, write_csv, write_json
 from ..execution.executor import Executor, Workers
@@ -252,7 +252,7 @@ class TuneRun:
             "trial": best["trial"], "objective": self.spec.objective, "objective_unit": self.spec.objective_unit,
             "value": best["objective"], "params": best["params"], "config": config, "seeds": best["seeds"],
             "trained": [str(Path("trials") / str(best["trial"]) / f"seed{s}") for s in self.spec.seeds],
-            "measured": "each seed's best parameters re-measured in a steady swim (optimisation.steady_record); "
+            "measured": "each seed's best parameters re-measured in a steady swim (optimisation/steady.py, steady_record); "
                         "value: their mean"})
 
 

@@ -11,7 +11,7 @@ ranges of its fields, run by `robofish tune` (experiments/batch/tune.py).
     startup_trials = 8               # tpe: random trials before the model (n_startup_trials)
     seeds = [0]                      # training seeds of every trial; the objective is their mean
     objective = "reward"             # reward | net_speed | mean_u: of the trained agent's best parameters,
-                                     #   re-measured in a steady swim (experiments/optimisation.steady_record)
+                                     #   re-measured in a steady swim (experiments/optimisation/steady.py)
 
     [fixed]                          # DQNConfig fields set for every trial
     episodes = 20

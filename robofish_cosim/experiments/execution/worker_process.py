@@ -1,4 +1,4 @@
-"""What runs inside a worker of the execution layer (execution.py): a job's call and its
+"""What runs inside a worker of the execution layer (executor.py): a job's call and its
 `Done`, the objects a worker keeps across its jobs (`worker_resource`), and a local worker's
 set-up: a process group of its own, so that a Ctrl-C at the terminal reaches only the parent,
 and ended with its parent, even one killed with SIGKILL (which gives the parent no chance to

@@ -33,7 +33,7 @@ def simulate_loop(t: np.ndarray, command: np.ndarray, rig: BenchRig, p: Mapping[
     """The angle at the log's samples of the servo with parameters `p` on the rig, from the
     command (Servo.fmu's law sampled every `loop_period`, at most the log's interval, and
     held; the command and its rate interpolated between samples; the load integrated as
-    servo_bench does); the torque limit follows `load` (the thermal load per sample)."""
+    bench.py does); the torque limit follows `load` (the thermal load per sample)."""
     h_log = float(t[1] - t[0])
     sub = max(1, int(round(h_log / loop_period)))
     h = h_log / sub

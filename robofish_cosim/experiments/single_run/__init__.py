@@ -1,2 +1,3 @@
 """One scenario co-simulated (`robofish run`): the run, the controllers that act once a period
-during it, what it warns about, and Ctrl-C handling."""
+during it, what it warns about, its summary and trace fields, and a built system reused for
+the next run."""

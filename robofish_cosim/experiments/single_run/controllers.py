@@ -4,7 +4,7 @@ A controller has `start(system)` (called once before the first step) and
 `act(system, period) -> dict | None`, called after each swimming period with that
 period's recorded `Swim`; it may call `system.set_cpg(...)` and returns a description
 of its decision for the trace's /controller channel (None: nothing to report).  A
-controller with a `decision_channel` (a `trace.EventChannel`) also gets every decision
+controller with a `decision_channel` (an `io.channels.EventChannel`) also gets every decision
 written there in full.
 
 Types are looked up in `CONTROLLERS` by the scenario's `controller.type`:
