@@ -20,6 +20,7 @@ run (sampled every 0.1 s), and the RMS error of the forward velocity u.
 """
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import numpy as np
@@ -46,7 +47,9 @@ def run(h: float, derivatives: bool = True, order=("pike", "ncpg")):
     return swim.t[sel], swim.x[sel], swim.y[sel], swim.u[sel]
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="python -m studies.accuracy", description=__doc__.split("\n\n")[0])
+    ap.parse_args(argv)
     ref = run(STEPS[0])
     variants = {"derivatives": dict(), "no derivatives": dict(derivatives=False),
                 "NCPG first": dict(order=("ncpg", "pike"))}

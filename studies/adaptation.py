@@ -133,7 +133,7 @@ def _fmt(v) -> str:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(prog="python -m studies.adaptation", description=__doc__.split("\n\n")[0])
     ap.add_argument("agents", type=Path)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--part", choices=["all", "compare", "ablation", "references"], default="all")

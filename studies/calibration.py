@@ -311,7 +311,7 @@ START_POINTS = ({"ct": 0.04, "fin_cd90": 1.17}, {"ct": 0.02, "fin_cd90": 1.6})
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m studies.calibration", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "docs"))
     args = ap.parse_args(argv)
     geom = BodyGeometry.of_fmu(fmu_path("Pike"))

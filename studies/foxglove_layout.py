@@ -11,6 +11,7 @@ that every topic and field it shows is in a trace.  docs/foxglove.md says what i
 """
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -91,7 +92,9 @@ def layout_json() -> str:
     return json.dumps(layout(), indent=2) + "\n"
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m studies.foxglove_layout", description=__doc__.split("\n\n")[0])
+    ap.parse_args(argv)
     OUT.write_text(layout_json())
     print(f"wrote {OUT}")
     return 0

@@ -29,8 +29,8 @@ their rows above 1 ms repeat the 1 ms figures (docs/accuracy.md says where the r
 """
 from __future__ import annotations
 
+import argparse
 import math
-import sys
 from dataclasses import replace
 import time
 from pathlib import Path
@@ -39,7 +39,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 
-from robofish_cosim.cosim.servo_system import PIKE_TORQUE_DRIVEN, SERVO_SYSTEM, servo_parameters
+from robofish_cosim.cosim.servo_system import PIKE_TORQUE_DRIVEN, PRESET_NAMES, SERVO_SYSTEM, servo_parameters
 from robofish_cosim.cosim.system import CPG_INPUTS, PIKE_NCPG
 
 H = 0.01
@@ -54,13 +54,7 @@ WORK = tuple(f"work[{i}]" for i in range(1, 5))
 SYSTEMS = {"kinematic": (replace(PIKE_NCPG, record={**PIKE_NCPG.record, "pike": PIKE_NCPG.record["pike"] + WORK}), {}),
            **{f"torque-driven, {preset} servo": (SERVO_SYSTEM, {"pike": dict(PIKE_TORQUE_DRIVEN),
                                                                "servo": servo_parameters(preset)})
-              for preset in ("standard", "high_torque", "ideal", "hobby")}}
-
-
-def _chosen_presets(argv: list[str]) -> list[str] | None:
-    """The presets after each --preset, None for all of them."""
-    chosen = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--preset"]
-    return chosen or None
+              for preset in PRESET_NAMES}}
 
 
 def measure(system: str, gait: str, dt: float, torque_step_max: float | None = None) -> tuple[np.ndarray, float]:
@@ -111,9 +105,16 @@ def step_max_tables(presets: list[str] | None = None) -> None:
                 print(f"| {step * 1e3:g} | {err[0]:+.4f} | {err[1]:+.4f} | {err[2]:+.4f} | {wall:.2f} |")
 
 
-def main() -> None:
-    if "--torque-step-max" in sys.argv[1:]:
-        step_max_tables(_chosen_presets(sys.argv[1:]))
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="python -m studies.pike_step", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--torque-step-max", action="store_true",
+                    help="the torque-driven systems only, at dt = 5 ms with torque_step_max changed")
+    ap.add_argument("--preset", action="append", choices=PRESET_NAMES, metavar="NAME",
+                    help=f"with --torque-step-max: the system of this preset only (repeatable; one of "
+                         f"{', '.join(PRESET_NAMES)}; default: all)")
+    args = ap.parse_args(argv)
+    if args.torque_step_max:
+        step_max_tables(args.preset)
         return
     print(f"pike dt against dt = {REF_DT * 1e3:g} ms; coupled at h = {H * 1e3:g} ms; errors in % "
           "(mean u / v range / mean power); wall time of the 14 s run")

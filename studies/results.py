@@ -259,7 +259,7 @@ def remeasure(rows, progress=print) -> list[dict]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m studies.results", description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", action="append", default=None,
                     help=f"model configuration to run: {', '.join(optima.CONFIGURATIONS)} or a scenario .toml "
                          f"(repeatable; default: {' '.join(optima.DEFAULT_CONFIGURATIONS)})")

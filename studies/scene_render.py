@@ -6,6 +6,7 @@ the fault starts), beside the Lichtblick screenshot of the same trace in docs/fo
 """
 from __future__ import annotations
 
+import argparse
 import sys
 import tempfile
 from pathlib import Path
@@ -17,7 +18,9 @@ LAYOUT = ROOT / "docs" / "foxglove_layout.json"
 AT = 12.0  # s
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m studies.scene_render", description=__doc__.split("\n\n")[0])
+    ap.parse_args(argv)
     from robofish_cosim.experiments.single_run.run import run_scenario
     from robofish_cosim.figures.scene_render import write_scene_picture
     with tempfile.TemporaryDirectory() as tmp:

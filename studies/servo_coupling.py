@@ -25,6 +25,7 @@ electrical energy), relative to the reference.
 """
 from __future__ import annotations
 
+import argparse
 import math
 import subprocess
 import tempfile
@@ -203,7 +204,9 @@ def errors(preset: str, exe: Path, steps=STEPS, schemes=("impedance", "explicit"
     return ref, out
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="python -m studies.servo_coupling", description=__doc__.split("\n\n")[0])
+    ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as d:
         exe = build_monolithic(Path(d))
         results = {p: errors(p, exe) for p in ("standard", "high_torque", "ideal")}

@@ -71,7 +71,7 @@ def _row(label: str, w: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m studies.servo_long_swim", description=__doc__.split("\n\n")[0])
     ap.add_argument("--preset", default="standard", choices=PRESET_NAMES)
     ap.add_argument("--amplitudes", type=float, nargs=4, default=list(PAPER_AMPLITUDES_DEG), metavar="DEG")
     ap.add_argument("--lags", type=float, nargs=3, default=list(PAPER_LAGS_DEG), metavar="DEG")

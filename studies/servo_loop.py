@@ -18,8 +18,8 @@ Prints the table (markdown) and writes docs/servo_loop.png: each preset's step r
 """
 from __future__ import annotations
 
+import argparse
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +27,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 
 from robofish_cosim.cosim.configurations import BOUNDED, configuration
-from robofish_cosim.cosim.servo_system import (LAW_SIGNALS, DRIVE_SIGNALS, SERVO_SYSTEM,
+from robofish_cosim.cosim.servo_system import (LAW_SIGNALS, DRIVE_SIGNALS, PRESET_NAMES, SERVO_SYSTEM,
                                                pike_torque_driven, servo_parameters)
 from robofish_cosim.cosim.system import JOINT_SIGNALS, SystemDescription
 
@@ -36,6 +36,7 @@ H = 0.001
 STEP_DEG, STEP_TIME = 5.0, 1.0
 PAPER_AMPLITUDES_DEG = (10.0, 15.0, 20.0, 25.0)
 FREQUENCIES = (1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 11.0, 15.0)
+DEFAULT_PRESETS = ("standard", "high_torque", "hobby")
 #: The servo system without the N-CPG: the joints' targets are external inputs.
 LOOP = SystemDescription(
     fmus=SERVO_SYSTEM.fmus[:2],
@@ -106,12 +107,23 @@ def bandwidth(ratios: list[float]) -> float:
     return float("inf")
 
 
-def main(argv: list[str]) -> None:
+def _preset(name: str) -> str:
+    # a type, not choices=: argparse (3.11) checks an empty nargs="*" positional's default against choices
+    if name not in PRESET_NAMES:
+        raise argparse.ArgumentTypeError(f"invalid choice: {name!r} (choose from {', '.join(PRESET_NAMES)})")
+    return name
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="python -m studies.servo_loop", description=__doc__.split("\n\n")[0])
+    ap.add_argument("presets", nargs="*", type=_preset, default=list(DEFAULT_PRESETS), metavar="PRESET",
+                    help=f"servo presets to study, one column each (one of {', '.join(PRESET_NAMES)}; "
+                         f"default: {' '.join(DEFAULT_PRESETS)})")
+    presets = ap.parse_args(argv).presets
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    presets = argv or ["standard", "high_torque", "hobby"]
     fig, axes = plt.subplots(2, len(presets), figsize=(4.2 * len(presets), 6.5), squeeze=False, sharey="row")
     print("| preset | joint | step overshoot | damping ratio | rise 10-90 % (ms) | settling 2 % (ms) | "
           "amplitude ratio at 1 Hz | -3 dB bandwidth (Hz) |")
@@ -141,4 +153,4 @@ def main(argv: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    main()

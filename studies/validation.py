@@ -283,7 +283,7 @@ def plot(rows: list[dict], geom: dict, path: Path) -> None:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m studies.validation", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", default=str(ROOT / "docs"), help="folder for validation_model.csv and validation.png")
     args = p.parse_args(argv)
     out = Path(args.out)
