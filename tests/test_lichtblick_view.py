@@ -96,18 +96,23 @@ def crop(img: np.ndarray, box) -> np.ndarray:
     return img[y + 30:y + h, x:x + w]  # below the panel's toolbar
 
 
-def test_lichtblick_draws_the_fish_and_the_plots_of_the_shipped_layout(served):
+def headless_chromium():
+    """Debian's Chromium driven by chromedriver, headless at WINDOW, WebGL in software, and no
+    network beyond loopback (the flags keep Chromium from calling out)."""
     webdriver = pytest.importorskip("selenium.webdriver")
     from selenium.webdriver.chrome.service import Service
     opts = webdriver.ChromeOptions()
     opts.binary_location = shutil.which("chromium")
-    # no network beyond loopback (the flags keep Chromium from calling out), WebGL in software
     for flag in ("--headless=new", "--no-sandbox", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
                  "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-dev-shm-usage",
                  f"--window-size={WINDOW[0]},{WINDOW[1]}", "--force-device-scale-factor=1"):
         opts.add_argument(flag)
-    driver = webdriver.Chrome(service=Service(shutil.which("chromedriver")), options=opts)
+    return webdriver.Chrome(service=Service(shutil.which("chromedriver")), options=opts)
+
+
+def test_lichtblick_draws_the_fish_and_the_plots_of_the_shipped_layout(served):
+    driver = headless_chromium()
     try:
         query = {"ds": "remote-file", "ds.url": served + "trace.mcap", "layoutUrl": served + "foxglove_layout.json",
                  "time": f"1970-01-01T00:00:{SEEK:06.3f}Z"}

@@ -23,8 +23,9 @@ from pathlib import Path
 
 import pytest
 
-from test_lichtblick_view import (LAYOUT, MIN_BODY_PIXELS, MIN_SERIES_PIXELS, ROOT, SERIES_RGB, WEB, WINDOW,
-                                  body_pixels, crop, near, panel_boxes, pytestmark, screenshot)  # noqa: F401
+from test_lichtblick_view import (LAYOUT, MIN_BODY_PIXELS, MIN_SERIES_PIXELS, ROOT, SERIES_RGB, WEB,
+                                  body_pixels, crop, headless_chromium, near, panel_boxes, pytestmark,
+                                  screenshot)  # noqa: F401
 
 SCENARIO = ROOT / "scenarios" / "actuator_fault.toml"
 TIMEOUT = 240.0  # s for the app to load, connect and draw (software WebGL on a loaded machine)
@@ -46,8 +47,7 @@ def _shot(driver):
 
 
 def test_lichtblick_draws_the_live_run_with_the_shipped_layout(tmp_path):
-    webdriver = pytest.importorskip("selenium.webdriver")
-    from selenium.webdriver.chrome.service import Service
+    pytest.importorskip("selenium.webdriver")
     site = tmp_path / "site"
     site.mkdir()
     for f in Path(WEB).iterdir():
@@ -65,14 +65,7 @@ def test_lichtblick_draws_the_live_run_with_the_shipped_layout(tmp_path):
         line = run.stderr.readline()
         found = re.match(r"live view: (ws://127\.0\.0\.1:\d+)$", line.strip())
         assert found, line
-        opts = webdriver.ChromeOptions()
-        opts.binary_location = shutil.which("chromium")
-        for flag in ("--headless=new", "--no-sandbox", "--disable-quic", "--no-first-run",
-                     "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                     "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-dev-shm-usage",
-                     f"--window-size={WINDOW[0]},{WINDOW[1]}", "--force-device-scale-factor=1"):
-            opts.add_argument(flag)
-        driver = webdriver.Chrome(service=Service(shutil.which("chromedriver")), options=opts)
+        driver = headless_chromium()
         query = {"ds": "foxglove-websocket", "ds.url": found.group(1), "layoutUrl": served + "foxglove_layout.json"}
         driver.get(served + "?" + urllib.parse.urlencode(query))
         deadline, img, boxes, drawn = time.monotonic() + TIMEOUT, None, {}, False

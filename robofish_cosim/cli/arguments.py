@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 
 
-def _workers(value: str) -> int:
+def worker_count(value: str) -> int:
     """--workers N, --points-per-job K: a whole number >= 1."""
     try:
         n = int(value)
@@ -15,7 +15,7 @@ def _workers(value: str) -> int:
     return n
 
 
-def _seed(value: str) -> int:
+def seed_number(value: str) -> int:
     """--seed S: a whole number in [0, 2**32 - 1] (numpy, torch and the firmware's sampler take it)."""
     try:
         n = int(value)
@@ -26,8 +26,8 @@ def _seed(value: str) -> int:
     return n
 
 
-def _execution_arguments(p: argparse.ArgumentParser, default_workers: str = "the CPUs this process may use") -> None:
-    p.add_argument("--workers", type=_workers, default=None,
+def add_execution_arguments(p: argparse.ArgumentParser, default_workers: str = "the CPUs this process may use") -> None:
+    p.add_argument("--workers", type=worker_count, default=None,
                    help=f"worker processes (default: {default_workers}); with --ray: the CPUs of the local Ray")
     p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
                    help="run on Ray: a local Ray started for the run, or a running cluster's address "

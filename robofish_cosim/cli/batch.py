@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import report_error
-from .arguments import _execution_arguments, _workers
+from .arguments import add_execution_arguments, worker_count
 
 
 def executor_from(args):
@@ -67,8 +67,8 @@ def add_parsers(sub) -> None:
                                      "or Ray: table.csv, plots; a rerun resumes")
     p.add_argument("sweep", help="sweep file (TOML), e.g. scenarios/sweeps/frequency_amplitude.toml")
     p.add_argument("--out", default=None, help="output folder (default: out/sweep_<file>); rerun into it to resume")
-    _execution_arguments(p)
-    p.add_argument("--points-per-job", type=_workers, default=1, metavar="K",
+    add_execution_arguments(p)
+    p.add_argument("--points-per-job", type=worker_count, default=1, metavar="K",
                    help="run K points per job (many small points on a cluster; docs/ray.md)")
     p.add_argument("--no-plots", action="store_true", help="the table only")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -78,6 +78,6 @@ def add_parsers(sub) -> None:
                                     "local workers or Ray: trials.csv, best_config.json; a rerun resumes")
     p.add_argument("tune", help="tune file (TOML), e.g. scenarios/tune/dqn_lr_gamma.toml")
     p.add_argument("--out", default=None, help="output folder (default: out/tune_<file>); rerun into it to resume")
-    _execution_arguments(p)
+    add_execution_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_tune)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .arguments import _seed
+from .arguments import seed_number
 
 
 def _export_ssp(args) -> int:
@@ -40,7 +40,7 @@ def add_parsers(sub) -> None:
                                                "microcontroller (docs/firmware.md)")
     p.add_argument("--agent", required=True, help="agent.pt of `robofish train`")
     p.add_argument("--out", default="out/firmware", help="output folder (default: %(default)s)")
-    p.add_argument("--seed", type=_seed, default=0, help="seeds the online replay sampling, as `robofish adapt --seed`")
+    p.add_argument("--seed", type=seed_number, default=0, help="seeds the online replay sampling, as `robofish adapt --seed`")
     p.add_argument("--start", choices=["optimised", "initial"], default="optimised",
                    help="start from the agent's best_params.json (default) or the paper's initial parameters")
     p.add_argument("--frozen", action="store_true", help="no online learning on the robot")

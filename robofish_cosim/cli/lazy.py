@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 
-def _lazy(module: str, function: str):
+def lazy_verb(module: str, function: str):
     """A verb implemented by `robofish_cosim.<module>.<function>(args)`, imported when used
     (torch and matplotlib stay out of `robofish build`)."""
     def verb(args) -> int:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .lazy import _lazy
+from .lazy import lazy_verb
 
 
 def _build(args) -> int:
@@ -87,4 +87,4 @@ def add_parsers(sub) -> None:
     p.add_argument("--configuration", default="paper", choices=["paper", "bounded"],
                    help="paper: kinematic joints, wide bounds (default); bounded: standard servo, unsteady fin, "
                         "literature bounds (cosim/configurations.py)")
-    p.set_defaults(func=_lazy("experiments.optimisation.calibration", "main"))
+    p.set_defaults(func=lazy_verb("experiments.optimisation.calibration", "main"))

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import argparse
 
-from .arguments import _execution_arguments, _seed
-from .lazy import _lazy
+from .arguments import add_execution_arguments, seed_number
+from .lazy import lazy_verb
 
 
 def _configuration_arguments(p: argparse.ArgumentParser) -> None:
@@ -29,7 +29,7 @@ def add_parsers(sub) -> None:
     p = sub.add_parser("train", help="optimise the N-CPG with DQN: agent.pt, best_params.json, training.csv, figures")
     p.add_argument("--episodes", type=int, default=None,
                    help="episodes of at most 30 actions (default: DQNConfig.episodes, the paper's)")
-    p.add_argument("--seed", type=_seed, default=0)
+    p.add_argument("--seed", type=seed_number, default=0)
     p.add_argument("--out", default="out/train", help="output folder")
     p.add_argument("--scenario", default=None, help="train in a scenario (disturbances, parameter overrides)")
     _configuration_arguments(p)
@@ -41,9 +41,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--hyperparameters", default=None, metavar="FILE",
                    help="DQNConfig fields from a JSON file: `robofish tune`'s best_config.json, or an object of "
                         "fields (--episodes and --seed win over the file's)")
-    _execution_arguments(p)
+    add_execution_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_lazy("experiments.optimisation.train", "train_command"))
+    p.set_defaults(func=lazy_verb("experiments.optimisation.train", "train_command"))
 
     p = sub.add_parser("optimize", help="optimise the N-CPG with PSO, CMA-ES or TPE on the env's objective")
     p.add_argument("--method", default="pso", choices=["pso", "cmaes", "tpe"],
@@ -51,10 +51,10 @@ def add_parsers(sub) -> None:
                         "optimisation with Optuna's TPE, the tune extra)")
     p.add_argument("--budget", type=int, default=None,
                    help="objective evaluations, each as many periods as an env step (default: a DQN run's env steps)")
-    p.add_argument("--seed", type=_seed, default=0)
+    p.add_argument("--seed", type=seed_number, default=0)
     p.add_argument("--out", default=None, help="output folder (default: out/<method>)")
     p.add_argument("--scenario", default=None)
     _configuration_arguments(p)
-    _execution_arguments(p, default_workers="1: evaluate the swarm in this process")
+    add_execution_arguments(p, default_workers="1: evaluate the swarm in this process")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_lazy("experiments.optimisation.optimize", "optimize_command"))
+    p.set_defaults(func=lazy_verb("experiments.optimisation.optimize", "optimize_command"))

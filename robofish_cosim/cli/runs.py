@@ -6,7 +6,7 @@ import contextlib
 import math
 from pathlib import Path
 
-from .arguments import _seed
+from .arguments import seed_number
 
 
 def _progress_bar(name: str, duration: float, quiet: bool):
@@ -121,7 +121,7 @@ def _agent_arguments(p: argparse.ArgumentParser) -> None:
     """SCENARIO --agent AGENT [--seed S] of `adapt` and `compare`."""
     p.add_argument("scenario", help="scenario file (TOML), e.g. scenarios/adapt_actuator_fault.toml")
     p.add_argument("--agent", required=True, help="agent.pt of `robofish train` (with best_params.json next to it)")
-    p.add_argument("--seed", type=_seed, default=0, help="seeds the online replay sampling")
+    p.add_argument("--seed", type=seed_number, default=0, help="seeds the online replay sampling")
 
 
 def add_parsers(sub) -> None:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .lazy import _lazy
+from .lazy import lazy_verb
 
 
 def add_parsers(sub) -> None:
@@ -26,4 +26,4 @@ def add_parsers(sub) -> None:
                    help="--simulate: the simulated servo's thermal time constant (s; default the preset's), short "
                         "to keep the hot phase short")
     p.add_argument("--seed", type=int, default=0, help="--simulate: seeds the sensor noise")
-    p.set_defaults(func=_lazy("experiments.servo_identification.identify", "main"))
+    p.set_defaults(func=lazy_verb("experiments.servo_identification.identify", "main"))

@@ -2,13 +2,15 @@
 its ramps shaded) and each scheduled CPG change, from a scenario's settings
 (`Scenario.settings()`, which a trace also keeps in its metadata), drawn on time axes.
 
-The envelope read here is the one scenario/disturbances.py applies: a disturbance ramps in over
+The envelope is scenario/disturbances.py's own (`Envelope.boundaries`): a disturbance ramps in over
 `ramp` from `start` and, with an `end`, ramps out over `ramp` from `end` (gone at end + ramp)."""
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 from typing import Any, Mapping
+
+from ..scenario.disturbances import Envelope
 
 #: the schedule's keys, short, as the trace's log writes a command
 _COMMAND_NAMES = {"amplitudes_deg": ("A", "deg"), "phase_lags_deg": ("lags", "deg"), "frequency": ("f", "Hz"),
@@ -70,15 +72,16 @@ def phase_marks(settings: Mapping[str, Any]) -> PhaseMarks:
     ramps: list[Ramp] = []
     for spec in settings.get("disturbances", ()) or ():
         label = str(spec.get("label", spec.get("type", "disturbance")))
-        start, ramp, end = float(spec.get("start", 0.0)), float(spec.get("ramp", 0.0)), spec.get("end")
-        lines.append(Mark(start, f"{label}" + (f"\n(in over {ramp:g} s)" if ramp > 0 else "")))
+        end = spec.get("end")
+        envelope = Envelope(float(spec.get("start", 0.0)), float(spec.get("ramp", 0.0)),
+                            None if end is None else float(end))
+        ramp, corners = envelope.ramp, envelope.boundaries()  # in: corners[0:2], out: corners[2:4]
+        lines.append(Mark(corners[0], f"{label}" + (f"\n(in over {ramp:g} s)" if ramp > 0 else "")))
+        if len(corners) > 2:
+            lines.append(Mark(corners[2], f"{label} ends" + (f"\n(out over {ramp:g} s)" if ramp > 0 else "")))
         if ramp > 0:
-            ramps.append(Ramp(start, start + ramp, f"{label} ramps in"))
-        if end is not None:
-            end = float(end)
-            lines.append(Mark(end, f"{label} ends" + (f"\n(out over {ramp:g} s)" if ramp > 0 else "")))
-            if ramp > 0:
-                ramps.append(Ramp(end, end + ramp, f"{label} ramps out"))
+            ramps += [Ramp(a, b, f"{label} ramps {way}") for (a, b), way in
+                      zip(zip(corners[::2], corners[1::2]), ("in", "out"))]
     for change in settings.get("schedule", ()) or ():
         if float(change.get("time", 0.0)) > 0:
             lines.append(Mark(float(change["time"]), _change_text(change)))

@@ -94,7 +94,7 @@ def ros2msg(schema: str, description: str, columns: Sequence[Column],
     return "\n".join(lines) + "\n"
 
 
-def _is_signal_schema(text: str) -> bool:
+def is_signal_schema(text: str) -> bool:
     """Whether a ros2msg definition is a signal channel's (float64 fields only, as `ros2msg`
     writes them), which `read_trace` decodes into a table; the scene's are not."""
     try:

@@ -18,7 +18,7 @@ from mcap.stream_reader import StreamReader
 
 from ..errors import InputError
 from .cdr import CDR_LE
-from .channels import _is_signal_schema, parse_ros2msg
+from .channels import is_signal_schema, parse_ros2msg
 
 
 class TopicError(InputError, KeyError):
@@ -71,7 +71,7 @@ class Trace:
             return {"t": tab["t"], **{f: tab[f] for f in fields}}
         ch = self._channel(topic)
         payloads = self.records[topic][1]
-        if ch["encoding"] == "cdr" and ch["schema_encoding"] == "ros2msg" and _is_signal_schema(ch["schema"]):
+        if ch["encoding"] == "cdr" and ch["schema_encoding"] == "ros2msg" and is_signal_schema(ch["schema"]):
             return _decode_cdr(ch["schema"], payloads, f"{self.path}: {topic}")
         if ch["encoding"] != "json":
             raise TopicError(f"{self.path}: topic '{topic}' holds {ch['schema_name']} messages "

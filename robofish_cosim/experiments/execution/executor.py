@@ -32,7 +32,7 @@ from typing import Any, Callable, Iterator, Sequence
 
 from .interrupts import SigintGuard
 from .ray_setup import check_ray_address, local_ray, require_ray, single_node_ray_environment
-from .worker_process import Done, _call, _worker_init, close_worker_resources
+from .worker_process import Done, call_job, init_worker, close_worker_resources
 
 
 @dataclass(frozen=True)
@@ -109,7 +109,7 @@ class Workers:
         ex = self.executor
         if ex.kind == "local":
             self._pool = ProcessPoolExecutor(max_workers=ex.workers, mp_context=multiprocessing.get_context("spawn"),
-                                             initializer=_worker_init, initargs=(os.getpid(),))
+                                             initializer=init_worker, initargs=(os.getpid(),))
         elif ex.kind == "ray":
             ray = self._ray = require_ray()
             if not ray.is_initialized():
@@ -125,7 +125,7 @@ class Workers:
                     ray.init(address=ex.address, include_dashboard=False, log_to_driver=False,
                              configure_logging=False)
                 self._ray_started = True
-            self._remote = ray.remote(num_cpus=1, max_retries=0)(_call)
+            self._remote = ray.remote(num_cpus=1, max_retries=0)(call_job)
         elif ex.kind != "serial":
             raise ValueError(f"executor kind {ex.kind!r}: expected serial, local or ray")
         return self
@@ -187,7 +187,7 @@ class Workers:
         try:
             while True:
                 while not guard.count and next_job < len(jobs) and len(pending) < window:
-                    pending[pool.submit(_call, fn, jobs[next_job], next_job)] = next_job
+                    pending[pool.submit(call_job, fn, jobs[next_job], next_job)] = next_job
                     next_job += 1
                 if not pending:
                     break
@@ -263,5 +263,5 @@ def _serial(fn, jobs, guard: SigintGuard) -> Iterator[Done]:
         if guard.count:
             raise KeyboardInterrupt
         with guard.interruptible(2):  # a second Ctrl-C cuts the job short
-            done = _call(fn, job, i)
+            done = call_job(fn, job, i)
         yield done

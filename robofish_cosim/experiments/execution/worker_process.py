@@ -98,7 +98,7 @@ def worker_identity(hold: float = 0.0) -> dict:
     return {"host": socket.gethostname(), "pid": os.getpid(), "ray_node": node}
 
 
-def _call(fn: Callable, job: Any, index: int) -> Done:
+def call_job(fn: Callable, job: Any, index: int) -> Done:
     """`fn(job)` as a Done (runs in the worker)."""
     try:
         return Done(index, fn(job))
@@ -110,7 +110,7 @@ PARENT_WATCH_SECONDS = 0.5  # how often a worker without PR_SET_PDEATHSIG looks 
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
-def _worker_init(parent: int | None = None) -> None:
+def init_worker(parent: int | None = None) -> None:
     """A local worker: in a process group of its own (a terminal's Ctrl-C goes to the parent
     only), and ended when its parent `parent` (a pid) ends."""
     try:

@@ -8,7 +8,7 @@ import numpy as np
 from .bench import TIME
 
 
-def _uniform(log: dict[str, np.ndarray]) -> tuple[float, dict[str, np.ndarray]]:
+def uniform_grid(log: dict[str, np.ndarray]) -> tuple[float, dict[str, np.ndarray]]:
     """The log on a uniform grid at its median interval (linear interpolation where the
     logger jittered by more than 1 %)."""
     t = log[TIME]
@@ -20,14 +20,14 @@ def _uniform(log: dict[str, np.ndarray]) -> tuple[float, dict[str, np.ndarray]]:
     return h, {k: (grid if k == TIME else np.interp(grid, t, v)) for k, v in log.items()}
 
 
-def _smooth(x: np.ndarray, h: float, deriv: int = 0, width: float = 0.025) -> np.ndarray:
+def smoothed(x: np.ndarray, h: float, deriv: int = 0, width: float = 0.025) -> np.ndarray:
     """Savitzky-Golay (cubic) estimate of x or its derivatives over `width` seconds."""
     from scipy.signal import savgol_filter
     n = max(7, int(round(width / h)) | 1)
     return savgol_filter(x, n, 3, deriv=deriv, delta=h, mode="interp")
 
 
-def _lowpass(h: float, cutoff: float = 10.0):
+def lowpass_filter(h: float, cutoff: float = 10.0):
     """A zero-phase 4th-order Butterworth low-pass at `cutoff` Hz (a few times the loop's
     bandwidth, far below the sampling rate)."""
     from scipy.signal import butter, sosfiltfilt
@@ -50,14 +50,14 @@ def _correlation_time(r: np.ndarray) -> float:
     return 1.0 + 2.0 * float(rho.sum())
 
 
-def _linear_fit(A: np.ndarray, y: np.ndarray, x0: np.ndarray, bounds=(-np.inf, np.inf)):
+def linear_fit(A: np.ndarray, y: np.ndarray, x0: np.ndarray, bounds=(-np.inf, np.inf)):
     """least_squares on A x = y: (x, sigma, rms residual)."""
     from scipy.optimize import least_squares
     sol = least_squares(lambda x: A @ x - y, x0, jac=lambda x: A, bounds=bounds, method="trf")
-    return sol.x, _sigma(sol), float(np.sqrt(np.mean(sol.fun ** 2)))
+    return sol.x, sigma_of(sol), float(np.sqrt(np.mean(sol.fun ** 2)))
 
 
-def _sigma(sol) -> np.ndarray:
+def sigma_of(sol) -> np.ndarray:
     """Standard deviations of least_squares' solution from its Jacobian, inflated by the
     residuals' correlation time."""
     J, r = sol.jac, sol.fun
@@ -70,5 +70,5 @@ def _sigma(sol) -> np.ndarray:
     return np.sqrt(np.clip(np.diag(cov), 0.0, None))
 
 
-def _deadzone(e: np.ndarray, half: float) -> np.ndarray:
+def deadzone(e: np.ndarray, half: float) -> np.ndarray:
     return np.sign(e) * np.maximum(np.abs(e) - half, 0.0)

@@ -43,7 +43,7 @@ def _servo_ranges() -> dict[str, tuple[float, float]]:
     return out
 
 
-def _servo_start(name: str) -> float:
+def servo_start(name: str) -> float:
     """Servo.fmu's start value of a parameter (its default)."""
     from ...cosim.model_description import read_fmu
     from ...paths import fmu_path

@@ -34,8 +34,8 @@ from ...errors import InputError
 from .bench import ANGLE, COMMAND, CURRENT, TEMPERATURE, TIME, TORQUE, command_rate
 from .bench_file import BENCH_STEP, Bench, bench_text, default_bench, read_bench
 from .bench_log import read_log
-from .fitting import _deadzone, _linear_fit, _lowpass, _sigma, _smooth, _uniform
-from .identification_result import Estimate, Identification, _servo_start, format_result, report, servo_table
+from .fitting import deadzone, linear_fit, lowpass_filter, sigma_of, smoothed, uniform_grid
+from .identification_result import Estimate, Identification, servo_start, format_result, report, servo_table
 from .servo_model import simulate_loop, thermal_load_of, torque_limit_of
 
 #: Speeds below which the Coulomb term's sign is unknown from the encoder (rad/s).
@@ -79,7 +79,7 @@ def identify(log: dict[str, np.ndarray], bench: Bench) -> Identification:
     if TEMPERATURE in log and not bench.has_thermal:
         raise InputError("the log has a temperature column but the bench file has no [thermal] table (ambient "
                          "degC, allowed_rise K) to turn it into the winding's thermal load")
-    h, u = _uniform(log)
+    h, u = uniform_grid(log)
     motor = u[CURRENT] * rig.torque_constant if CURRENT in u else u[TORQUE]
     theta, cmd = u[ANGLE], u[COMMAND]
     dcmd = command_rate(u[TIME], cmd)
@@ -93,7 +93,7 @@ def identify(log: dict[str, np.ndarray], bench: Bench) -> Identification:
     # 1. mechanics: one zero-phase low-pass on every term of the replayed equation (it
     # commutes with the derivatives), so the encoder's quantisation leaves the acceleration
     # and the fit is not biased by a noisy regressor
-    lowpass = _lowpass(h)
+    lowpass = lowpass_filter(h)
     theta_f = lowpass(theta)
     omega_f = np.gradient(theta_f, h)
     moving = np.abs(omega_f) > MIN_SPEED
@@ -108,7 +108,7 @@ def identify(log: dict[str, np.ndarray], bench: Bench) -> Identification:
     if keep.sum() < 200:
         raise InputError(f"the angle moves faster than {MIN_SPEED} rad/s in only {int(keep.sum())} samples: no "
                          "excitation of the load (is the servo powered, the angle column the servo's?)")
-    x, s, rms = _linear_fit(A[keep], mech_y[keep], np.array([rig.load_inertia + base["armature"],
+    x, s, rms = linear_fit(A[keep], mech_y[keep], np.array([rig.load_inertia + base["armature"],
                                                              base["viscous_friction"], base["coulomb_friction"]]))
     est["armature"] = Estimate(float(x[0] - rig.load_inertia), float(s[0]), "kg.m2", "fitted")
     est["viscous_friction"] = Estimate(float(x[1]), float(s[1]), "N.m.s/rad", "fitted")
@@ -138,7 +138,7 @@ def identify(log: dict[str, np.ndarray], bench: Bench) -> Identification:
             lo, hi = [math.log(1e-3), 0.0, -1.0], [math.log(stall), math.log(1e5), 3.0]
             p0 = list(np.clip(p0, np.add(lo, 1e-9), np.subtract(hi, 1e-9)))
             sol = least_squares(thermal_residual, p0, x_scale=[0.1, 0.1, 0.01], bounds=(lo, hi), method="trf")
-            sig = _sigma(sol)
+            sig = sigma_of(sol)
             tau_c, tau_th = math.exp(sol.x[0]), math.exp(sol.x[1])
             est["continuous_torque"] = Estimate(tau_c, tau_c * float(sig[0]), "N.m", "fitted")
             est["thermal_time_constant"] = Estimate(tau_th, tau_th * float(sig[1]), "s", "fitted")
@@ -150,9 +150,9 @@ def identify(log: dict[str, np.ndarray], bench: Bench) -> Identification:
                      "(the preset's)")
 
     # 3. position loop, on the samples where the drive gave what the law asks
-    omega = _smooth(theta, h, 1)
+    omega = smoothed(theta, h, 1)
     drive = motor + b_e * omega
-    err = _deadzone(cmd - theta, 0.5 * known["backlash"])
+    err = deadzone(cmd - theta, 0.5 * known["backlash"])
     B = np.column_stack([err, dcmd - omega])
     free = np.abs(drive) < 0.9 * stall
     if load_model is not None:
@@ -163,7 +163,7 @@ def identify(log: dict[str, np.ndarray], bench: Bench) -> Identification:
             raise InputError(f"the drive is at its torque limit (or derated) in all but {int(free.sum())} samples: "
                              "no unsaturated response to fit the position loop to (expected the protocol's small "
                              "steps and sweep)")
-        x, s, rms = _linear_fit(B[free], drive[free], kpkv)
+        x, s, rms = linear_fit(B[free], drive[free], kpkv)
         kpkv = x
         demand = B @ x
         free = (np.abs(demand) < 0.9 * stall) & (np.abs(demand - drive) < 4.0 * rms + 0.01 * stall)
@@ -188,7 +188,7 @@ def identify(log: dict[str, np.ndarray], bench: Bench) -> Identification:
             def derating_residual(p):
                 return torque_limit_of(load_model[limited], stall, tau_c, p[0]) - np.abs(drive[limited])
             sol = least_squares(derating_residual, [0.8], bounds=([0.0], [0.999]), method="trf")
-            est["derate_start"] = Estimate(float(sol.x[0]), float(_sigma(sol)[0]), "1", "fitted")
+            est["derate_start"] = Estimate(float(sol.x[0]), float(sigma_of(sol)[0]), "1", "fitted")
             residuals["derating_rms_torque [N.m]"] = float(np.sqrt(np.mean(sol.fun ** 2)))
             samples["derating"] = int(limited.sum())
         else:
@@ -225,7 +225,7 @@ def main(args) -> int:
                              f"(Servo.fmu's range)")
         bench = read_bench(args.bench) if args.bench else default_bench(args.preset)
         overrides = {} if args.thermal_time_constant is None else {"thermal_time_constant": args.thermal_time_constant}
-        truth = {**SERVO_PRESETS[args.preset], **overrides, "derate_start": _servo_start("derate_start")}
+        truth = {**SERVO_PRESETS[args.preset], **overrides, "derate_start": servo_start("derate_start")}
         params = {k: v for k, v in servo_parameters(args.preset, **overrides).items() if k.endswith("[1]")}
         servo = {k[:-3]: v for k, v in params.items()}
         stiffness = math.sqrt(servo["stall_torque"] / servo["saturation_error"]

@@ -55,10 +55,10 @@ from ...scenario.checks import duration_steps_problem
 from ...scenario.schema import run_budget_problem
 from .controllers import make_controller
 from ..execution.interrupts import SigintGuard
-from .run_summary import _summary, _summary_bytes
+from .run_summary import summary_of, summary_bytes
 from .reuse import reuse_system
 from .run_warnings import FMUWarnings, scenario_warnings
-from .trace_fields import _fmpy_version, _recorded_fields, _typed_fields
+from .trace_fields import fmpy_version, recorded_fields, typed_fields
 
 RUN_OUTPUTS = ("summary.json", "trace.mcap", "trace.mcap.part", "trajectory.png", "signals.png")
 
@@ -219,12 +219,12 @@ class _Run:
         scene = SceneSpec.at_rates(body, self.system.comm_step)
         self.writer = TraceWriter(self.out / "trace.mcap" if file else None, m.signal_index,
                                   decimation=sc.decimation, scene=scene, live=self.live,
-                                  values=_typed_fields(m), strings=m.strings.texts,
-                                  recorded=_recorded_fields(m, sc.system.record), metadata={
+                                  values=typed_fields(m), strings=m.strings.texts,
+                                  recorded=recorded_fields(m, sc.system.record), metadata={
             "scenario": {"name": sc.name, "source": sc.source, "settings": sc.settings(), "toml": sc.text},
             "fmus": {n: json.dumps(v) for n, v in fmus.items()},
             "package": {"name": "robofish-cosim", "version": __version__, "python": platform.python_version(),
-                        "fmpy": _fmpy_version()},
+                        "fmpy": fmpy_version()},
             "run": {"comm_step": repr(self.system.comm_step), "scheme": sc.scheme,
                     "input_derivatives": str(sc.input_derivatives), "decimation": str(sc.decimation),
                     "duration": repr(sc.duration)}, "body": body.to_metadata(), **(metadata or {})})
@@ -351,7 +351,7 @@ class _Run:
             except BaseException as e:
                 outcome.failed("writing the outputs", e)
         self.fmu_warnings.collect(system.time)
-        summary = _summary(sc, system, t, rows, outcome.status, outcome.error, _time.perf_counter() - self.wall0,
+        summary = summary_of(sc, system, t, rows, outcome.status, outcome.error, _time.perf_counter() - self.wall0,
                            self.started, ([writer.path.name] if writer is not None and writer.path is not None else [])
                            + [p.name for p in files],
                            self.warnings + self.fmu_warnings.list())
@@ -361,7 +361,7 @@ class _Run:
         def stage() -> bool:
             summary.update(status=outcome.status, error=outcome.error)
             try:
-                self.summary_file.stage(_summary_bytes(summary))
+                self.summary_file.stage(summary_bytes(summary))
                 return True
             except OSError as e:  # summary.json keeps what it had ("running")
                 outcome.failed("writing summary.json", e)
@@ -369,7 +369,6 @@ class _Run:
                 return False
         staged = stage()
         if writer is not None:
-            before = outcome.status
             try:
                 writer.close(outcome.status, outcome.error)
             except OSError as e:  # the trace stays as trace.mcap.part, without its end record

@@ -11,11 +11,11 @@ from ...scenario import Scenario
 from ...task.metrics import phase_summary
 
 
-def _summary_bytes(summary: dict) -> bytes:
+def summary_bytes(summary: dict) -> bytes:
     return (json.dumps(summary, indent=2) + "\n").encode()
 
 
-def _summary(sc: Scenario, system: PikeSystem, t, rows, status, error, wall, started, files, warnings) -> dict:
+def summary_of(sc: Scenario, system: PikeSystem, t, rows, status, error, wall, started, files, warnings) -> dict:
     idx = system.master.signal_index
     freq = rows[:, idx["ncpg.frequency"]]
     bounds = sc.disturbances.phase_boundaries(sc.duration) + [c.time for c in sc.schedule if c.time > 0]

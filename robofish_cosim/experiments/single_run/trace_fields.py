@@ -9,7 +9,7 @@ from ...io.channels import TypedField
 _FISH_INSTANCES = ("pike", "ncpg", "servo")
 
 
-def _typed_fields(m) -> list[TypedField]:
+def typed_fields(m) -> list[TypedField]:
     """What /fmu/values carries: every signal of another FMU than the fish's own, and every
     signal of a type other than Real, each with its FMI type and unit."""
     fields = []
@@ -22,7 +22,7 @@ def _typed_fields(m) -> list[TypedField]:
     return fields
 
 
-def _recorded_fields(m, record) -> list[TypedField]:
+def recorded_fields(m, record) -> list[TypedField]:
     """The Real signals of the fish's own instances that the system's record table names
     (the base's and `[system.record]`'s): /signals carries each, in its group or in the
     instance's /record group (those of other FMUs and of other types are on /fmu/values)."""
@@ -38,7 +38,7 @@ def _recorded_fields(m, record) -> list[TypedField]:
     return fields
 
 
-def _fmpy_version() -> str:
+def fmpy_version() -> str:
     try:
         import fmpy
         return fmpy.__version__
