@@ -15,6 +15,7 @@ One module per job:
 - `validate`: ``fmpy.validate_fmu`` on the archive; the win64 DLL's exports and imports
 - `build`: one model or all of them (those of ``fmu_src/``, or of a user's ``--model-dir``),
   and the command line (``build_fmus.py``)
+- `native_kernel`: the master's compiled stepping kernel (not an FMU) beside the FMUs
 - `scaffold`: a new model folder from ``template/`` (``robofish new-fmu NAME``)
 """
 from .build import build_all, build_model, build_model_dir, main, model_dir_folders

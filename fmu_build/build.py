@@ -11,7 +11,8 @@ the FMI headers that the installed fmpy ships, and the archive holds
 cross-compiled into ``binaries/win64/<Model>.dll`` (not for the sanitizer build); without
 it the build says so and the FMU carries linux64 alone.  Any compiler warning, any
 problem that ``fmpy.validate_fmu`` reports, or a DLL that exports anything but the FMI
-2.0 functions or needs a DLL Windows does not ship, stops the build.
+2.0 functions or needs a DLL Windows does not ship, stops the build.  A build of all the
+models also compiles the master's stepping kernel into ``fmus/native/`` (native_kernel.py).
 
     python build_fmus.py [--sanitize] [--win64 auto|on|off] [--out DIR] [MODEL ...]
 
@@ -35,6 +36,7 @@ from .compile import CROSS_CC, ENV_WIN64, compile_model, compile_win64, win64_mo
 from .documentation import documentation
 from .header import variables_header
 from .model_xml import model_description
+from .native_kernel import build_kernel
 from .pack import pack
 from .errors import BuildError
 from .schema import load_model
@@ -86,11 +88,15 @@ def build_model(folder: Path, out_dir: Path, sanitize: bool = False, validate: b
 
 def build_all(out_dir: Path = DEFAULT_OUT, sanitize: bool = False, models: list[str] | None = None,
               win64: bool | None = None) -> list[Path]:
-    """Build every model (or the named ones) into ``out_dir`` (``win64`` as for `build_model`)."""
+    """Build every model (or the named ones) into ``out_dir`` (``win64`` as for `build_model`),
+    and with all of them (not for the sanitizer build) the master's stepping kernel."""
     folders = model_folders()
     if not folders:
         raise BuildError(f"no model folders (*/model.toml) under {SRC}: build from a source checkout")
-    return [build_model(f, out_dir, sanitize, win64=win64) for f in _named(folders, models)]
+    built = [build_model(f, out_dir, sanitize, win64=win64) for f in _named(folders, models)]
+    if not models and not sanitize:
+        built.append(build_kernel(out_dir))
+    return built
 
 
 def _named(folders: list[Path], models: list[str] | None) -> list[Path]:

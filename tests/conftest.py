@@ -3,7 +3,8 @@
 Locating an FMU (`robofish_cosim.paths.fmu_path`) never builds one, so the session
 builds first: at session start (before collection, so that code run while collecting
 finds them too) every model's release and sanitizer FMU in `paths.fmu_dir()` that is
-missing or older than its sources is rebuilt.  The `fmus` fixture is the same build
+missing or older than its sources is rebuilt, and so is the master's compiled stepping
+kernel.  The `fmus` fixture is the same build
 (done once) for the tests that want the paths.
 """
 from __future__ import annotations
@@ -35,6 +36,9 @@ def build_stale_fmus() -> dict[tuple[str, bool], Path]:
                 if not fmu.is_file() or paths.stale_sources(name, fmu):
                     fmu_build.build_model(folder, out, sanitize=sanitize)
                 built[name, sanitize] = fmu
+        kernel = paths.fmu_dir() / fmu_build.native_kernel.KERNEL_FILE
+        if not kernel.is_file() or kernel.stat().st_mtime < fmu_build.native_kernel.KERNEL_SOURCE.stat().st_mtime:
+            fmu_build.native_kernel.build_kernel(paths.fmu_dir())
         _BUILT = built
     return _BUILT
 

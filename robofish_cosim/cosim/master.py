@@ -11,11 +11,11 @@ All values live in one numpy array, `signals`, laid out once with each FMU's cal
 (wiring.py); values are read and written by name through signal_access.py.  FMUs whose
 inputs are all external are set only when an input changed.
 
-The stepping loop (the "kernel", a plain Python loop over the plans) runs uninterrupted
-up to the next step at which a hook is due.  Hooks (`add_hook(fn, every=n)`) run between
-steps; with none, the kernel runs all the steps in one call.  (A loop generated as
-Python source for the given FMUs, with every call spelled out, was 1-3 % faster: not
-worth the generation, see BENCHMARKS.md; bench/cosim.py keeps it for the comparison.)
+The stepping loop (the "kernel") runs uninterrupted up to the next step at which a hook
+is due: compiled (native_kernel.py: the same calls in C, bit-identical signals) where
+its library is built and every FMU's per-step calls are Real ones, else the Python loop
+over the plans (plan.py), with a note saying why once.  Hooks (`add_hook(fn, every=n)`)
+run between steps; with none, the kernel runs all the steps in one call.
 
 Snapshots hold every FMU's state (fmi2GetFMUstate), the master's step counter and the
 signal values; `restore` rolls the whole system back to one.  While a snapshot is alive
@@ -32,7 +32,6 @@ far; stepping on needs a `restore` or `reset`.  Any other failure raises FMUErro
 from __future__ import annotations
 
 import weakref
-from dataclasses import dataclass
 from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
@@ -40,30 +39,14 @@ import numpy as np
 from .fmu import FMU
 from .fmu_errors import FMI2_DISCARD, FMI2_STATUS, FMUError
 from .fmu_log import claim_logger
+from .hooks import Hook, next_stop, run_due_hooks
 from .initialization import Initialization
+from .native_kernel import choose_kernel
 from .plan import GAUSS_SEIDEL, SCHEMES, Connection, FMUPlan, MasterError, StepFailed, StringTable, stepping_loop
 from .run_end import RunEnd, finish_step
 from .signal_access import SignalAccess
 from .snapshot import Snapshot
 from .wiring import Wiring
-
-
-@dataclass
-class _Hook:
-    """Called after step `first` and then every `every` steps (every = 0: only once)."""
-    fn: Callable[["Master"], None]
-    every: int
-    first: int
-    next_step: int = 0
-
-    def schedule(self, step_index: int) -> None:
-        """Next firing strictly after `step_index` (also after a restore to an earlier step)."""
-        if step_index < self.first:
-            self.next_step = self.first
-        elif self.every == 0:
-            self.next_step = 1 << 62
-        else:
-            self.next_step = self.first + ((step_index - self.first) // self.every + 1) * self.every
 
 
 class Master(Wiring, SignalAccess, Initialization):
@@ -83,16 +66,21 @@ class Master(Wiring, SignalAccess, Initialization):
         outputs: per FMU, the outputs read after each step (default: every output, of any type).
         parameters: per FMU, parameter (and start) values set before initialization;
             used for the step check and by `initialize`.
+        kernel: "auto" (the compiled kernel where it can step these FMUs, else the Python
+            loop, saying why once), "native" (the compiled one or MasterError) or
+            "python"; default ``$ROBOFISH_KERNEL``, else "auto".
 
     Attributes: `layout` (a `Layout`: where each value lives in `signals`), `plans` (one
     `FMUPlan` per FMU, in stepping order), `signal_index` ("instance.variable" -> position
-    in `signals`, read-only).
+    in `signals`, read-only), `kernel` ("native" or "python": what steps) and
+    `kernel_reason` (why not the compiled one; "" when it steps).
     """
 
     def __init__(self, fmus: Mapping[str, FMU], connections: Iterable[Connection | tuple[str, str]],
                  step: float, scheme: str = GAUSS_SEIDEL, order: Sequence[str] | None = None,
                  input_derivatives: bool = True, outputs: Mapping[str, Sequence[str]] | None = None,
-                 parameters: Mapping[str, Mapping[str, float]] | None = None, start_time: float = 0.0):
+                 parameters: Mapping[str, Mapping[str, float]] | None = None, start_time: float = 0.0,
+                 kernel: str | None = None):
         if scheme not in SCHEMES:
             raise MasterError(f"scheme = '{scheme}': expected one of {list(SCHEMES)}")
         names = list(order) if order is not None else list(fmus)
@@ -115,7 +103,7 @@ class Master(Wiring, SignalAccess, Initialization):
             raise MasterError(f"parameters for unknown FMU(s) {sorted(unknown)}: expected {names}")
         self.step_index = 0
         self.closed = False
-        self._hooks: list[_Hook] = []
+        self._hooks: list[Hook] = []
         self._check_step()
         conns = self._connections(list(connections))
         self.layout = self._layout(conns, outputs)
@@ -129,7 +117,13 @@ class Master(Wiring, SignalAccess, Initialization):
         self._der_active = [False] * len(self.fmus)
         self._live_snapshots: weakref.WeakSet[Snapshot] = weakref.WeakSet()
         self._progress = [0]
-        self._kernel: Callable = stepping_loop(self.plans, self.scheme, self.signals, self._der_active, self._progress)
+        self._python_kernel: Callable = stepping_loop(self.plans, self.scheme, self.signals, self._der_active,
+                                                      self._progress)
+        self.native_kernel, self.kernel_reason = choose_kernel(kernel, self.plans, self.scheme, self.signals,
+                                                               self._der_active, self._progress)
+        native = self.native_kernel
+        self.kernel = "native" if native is not None else "python"
+        self._kernel: Callable = native if native is not None else self._python_kernel
         self._inconsistent = ""
         self.initialized = False
 
@@ -202,6 +196,37 @@ class Master(Wiring, SignalAccess, Initialization):
 
         `record`, an array of shape (n, len(signals)), receives `signals` after each step.
         """
+        n = self._check_steppable(n, record)
+        kernel = self._kernel
+        if record is not None and not (record.flags.c_contiguous and record.dtype == np.float64):
+            kernel = self._python_kernel  # the compiled kernel writes whole C rows of doubles
+        claim_logger()
+        h = self._step_size
+        t0 = self._first_time()
+        if n > 0:
+            self._stepped_with = h
+        end = self.step_index + n
+        done = 0
+        try:
+            while self.step_index < end:
+                m = next_stop(self._hooks, self.step_index, end) - self.step_index
+                self._flush_inputs()
+                try:  # a hook may have taken or freed a snapshot: the flag is decided per call
+                    kernel(self.step_index, m, t0, h, record[done:done + m] if record is not None else None,
+                           int(self.no_set_prior))
+                except StepFailed as e:
+                    return self._step_failed(e, done, record)
+                except BaseException:  # Ctrl-C inside the loop
+                    self._broken(self._progress[0], "interrupted in the middle of a step")
+                    raise
+                self.step_index += m
+                done += m
+                run_due_hooks(self._hooks, self)
+        finally:
+            self._sync_time()
+        return done
+
+    def _check_steppable(self, n: int, record: np.ndarray | None) -> int:
         if not self.initialized:
             raise MasterError("initialize() the master before stepping")
         if self.closed:
@@ -211,48 +236,51 @@ class Master(Wiring, SignalAccess, Initialization):
         n = int(n)
         if record is not None and (record.shape[0] < n or record.shape[1] != len(self.signals)):
             raise MasterError(f"record has shape {record.shape}: expected ({n}, {len(self.signals)})")
-        kernel = self._kernel
-        claim_logger()
-        h = self._step_size
+        return n
+
+    def _first_time(self) -> float:
+        """t0 of the step times t0 + k h (the origin itself while the step never changed)."""
         t_origin, k_origin = self._origin
-        t0 = t_origin - k_origin * h   # step k starts at t0 + k h (t_origin itself while the step never changed)
+        return t_origin - k_origin * self._step_size
+
+    def _step_failed(self, e: StepFailed, done: int, record: np.ndarray | None) -> int:
+        """A call failed `e.k` steps into a kernel call made after `done` steps: an
+        fmi2Discard ends the run (returns the steps done), anything else raises FMUError."""
+        if e.what == "fmi2DoStep" and e.status == FMI2_DISCARD:
+            done += e.k
+            row = record[done] if record is not None and done < len(record) else None
+            return done + int(self._ended(e, row))
+        self._broken(e.k, f"{self.names[e.fmu_index]} failed")
+        f = self.fmus[e.fmu_index]
+        raise FMUError(f"{self.names[e.fmu_index]} ({f.path.name}): {e.what} at t = {self.time:.6g} s "
+                       f"returned {FMI2_STATUS[e.status] if e.status < len(FMI2_STATUS) else e.status}: "
+                       f"{f.last_error()}") from None
+
+    # ------------------------------------------------------------------ stepping with others (batch.py)
+
+    def stretch_begin(self, n: int, record: np.ndarray | None):
+        """The next `n` steps as one stretch of the compiled kernel, to be run with other
+        masters' (`native_kernel.step_systems`), then `stretch_end`.  No hook may be due
+        before the stretch's last step (batch.py checks)."""
+        n = self._check_steppable(n, record)
+        claim_logger()
         if n > 0:
-            self._stepped_with = h
-        end = self.step_index + n
-        done = 0
+            self._stepped_with = self._step_size
+        self._flush_inputs()
+        return self.native_kernel.stretch(self.step_index, n, self._first_time(), self._step_size, record,
+                                          int(self.no_set_prior))
+
+    def stretch_end(self, n: int, record: np.ndarray | None, failure) -> int:
+        """After `stretch_begin`'s stretch ran: count its steps, run the hooks due after
+        it; returns the steps done (as `step`)."""
         try:
-            while self.step_index < end:
-                stop = end
-                for hk in self._hooks:
-                    if hk.next_step < stop:
-                        stop = max(hk.next_step, self.step_index + 1)
-                m = stop - self.step_index
-                self._flush_inputs()
-                try:  # a hook may have taken or freed a snapshot: the flag is decided per call
-                    kernel(self.step_index, m, t0, h, record[done:done + m] if record is not None else None,
-                           int(self.no_set_prior))
-                except StepFailed as e:
-                    if e.what == "fmi2DoStep" and e.status == FMI2_DISCARD:
-                        done += e.k
-                        row = record[done] if record is not None and done < len(record) else None
-                        return done + int(self._ended(e, row))
-                    self._broken(e.k, f"{self.names[e.fmu_index]} failed")
-                    f = self.fmus[e.fmu_index]
-                    raise FMUError(f"{self.names[e.fmu_index]} ({f.path.name}): {e.what} at t = {self.time:.6g} s "
-                                   f"returned {FMI2_STATUS[e.status] if e.status < len(FMI2_STATUS) else e.status}: "
-                                   f"{f.last_error()}") from None
-                except BaseException:  # Ctrl-C inside the loop
-                    self._broken(self._progress[0], "interrupted in the middle of a step")
-                    raise
-                self.step_index += m
-                done += m
-                for hk in list(self._hooks):
-                    if hk.next_step <= self.step_index:
-                        hk.schedule(self.step_index)
-                        hk.fn(self)
+            if failure.what:
+                return self._step_failed(self.native_kernel.failed(failure, 0), 0, record)
+            self.step_index += n
+            run_due_hooks(self._hooks, self)
         finally:
             self._sync_time()
-        return done
+        return n
 
     def _ended(self, e: StepFailed, row: np.ndarray | None) -> bool:
         """FMU e.fmu_index returned fmi2Discard from doStep in step e.k of the kernel call:
@@ -299,7 +327,7 @@ class Master(Wiring, SignalAccess, Initialization):
 
     # ------------------------------------------------------------------ hooks
 
-    def add_hook(self, fn: Callable[["Master"], None], every: int = 1, first: int | None = None) -> _Hook:
+    def add_hook(self, fn: Callable[["Master"], None], every: int = 1, first: int | None = None) -> Hook:
         """Call `fn(master)` between steps: after step `first` (an absolute step index;
         default: `every` steps from now), then every `every` steps (0: only once).
         Returns a handle for `remove_hook`.  After a `restore` the hook fires again at the
@@ -308,12 +336,12 @@ class Master(Wiring, SignalAccess, Initialization):
         if every < 0:
             raise MasterError(f"hook every = {every!r}: expected a whole number of steps >= 0")
         first = self.step_index + max(every, 1) if first is None else int(first)
-        hk = _Hook(fn, every, first)
+        hk = Hook(fn, every, first)
         hk.schedule(self.step_index - 1 if first > self.step_index else self.step_index)
         self._hooks.append(hk)
         return hk
 
-    def remove_hook(self, hook: _Hook) -> None:
+    def remove_hook(self, hook: Hook) -> None:
         self._hooks.remove(hook)
 
     def clear_hooks(self) -> None:
@@ -344,17 +372,7 @@ class Master(Wiring, SignalAccess, Initialization):
             raise MasterError("this snapshot belongs to another master")
         if snap.freed:
             raise MasterError("this snapshot has been freed")
-        for f, s in zip(self.fmus, snap.states):
-            f.set_state(s, snap.time)
-        self.step_index = snap.step_index
-        self._step_size, self._origin, self._stepped_with = snap.step_size, snap.origin, snap.stepped_with
-        self.signals[:] = snap.signals
-        for p, sd, sb in zip(self.plans, snap.ders, snap.input_buffers):
-            if p.der is not None:
-                p.der.values[:] = sd
-            p.gather_buf[:] = sb
-        self._dirty[:] = [True] * len(self.fmus)
-        self._der_active[:] = [p.der is not None and bool(p.der.values.any()) for p in self.plans]
+        snap.put_back()
         for hk in self._hooks:
             hk.schedule(self.step_index)
         self._inconsistent = ""

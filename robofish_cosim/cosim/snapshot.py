@@ -49,3 +49,20 @@ class Snapshot:
         snapshot is collected).  Twice is harmless."""
         self._finalizer()
         self._master._live_snapshots.discard(self)
+
+    def put_back(self) -> None:
+        """Every FMU's state, the step counter, the step size's origin, the signals and
+        the input buffers back as they were (`Master.restore` checks first and then
+        reschedules its hooks)."""
+        m = self._master
+        for f, s in zip(m.fmus, self.states):
+            f.set_state(s, self.time)
+        m.step_index = self.step_index
+        m._step_size, m._origin, m._stepped_with = self.step_size, self.origin, self.stepped_with
+        m.signals[:] = self.signals
+        for p, sd, sb in zip(m.plans, self.ders, self.input_buffers):
+            if p.der is not None:
+                p.der.values[:] = sd
+            p.gather_buf[:] = sb
+        m._dirty[:] = [True] * len(m.fmus)
+        m._der_active[:] = [p.der is not None and bool(p.der.values.any()) for p in m.plans]

@@ -1,0 +1,93 @@
+"""Stepping several systems together: each `SwimRequest` (a PikeSystem, a number of
+steps, whether to record them) in one call of the compiled kernel where every system can
+take it (a batched env's N fish), else one system after the other.
+
+The same steps as each system's own `run(steps=..., record=...)`, bit for bit: the C
+kernel runs each system's stretch exactly as its master's `step` would, and the masters'
+bookkeeping (inputs flushed, counters, end of a run) is theirs (`Master.stretch_begin`,
+`Master.stretch_end`).  A system with a hook due inside its stretch (a disturbance sets
+the current every step) or without the compiled kernel runs on its own.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Generator, Sequence
+
+import numpy as np
+
+from .fish import PikeSystem, Swim
+from .native_kernel import step_systems
+
+
+@dataclass(frozen=True)
+class SwimRequest:
+    """`system.run(steps=steps, record=record)`, to be done with others."""
+
+    system: PikeSystem
+    steps: int
+    record: bool = True
+
+
+def _batchable(r: SwimRequest) -> bool:
+    m = r.system.master
+    return m.native_kernel is not None and r.steps > 0 and not any(
+        hk.next_step < m.step_index + r.steps for hk in m._hooks)
+
+
+def run_requests(requests: Sequence[SwimRequest]) -> list[Swim | None]:
+    """Each request done; the compiled ones (two or more) in one kernel call."""
+    together = [i for i, r in enumerate(requests) if _batchable(r)]
+    if len(together) < 2:
+        together = []
+    out: list[Swim | None] = [None] * len(requests)
+    for i, r in enumerate(requests):
+        if i not in together:
+            out[i] = r.system.run(steps=r.steps, record=r.record)
+    if not together:
+        return out
+    masters = [requests[i].system.master for i in together]
+    rows = [np.empty((requests[i].steps, len(m.signals))) if requests[i].record else None
+            for i, m in zip(together, masters)]
+    k0s = [m.step_index for m in masters]
+    stretches = [m.stretch_begin(requests[i].steps, rec) for i, m, rec in zip(together, masters, rows)]
+    failures = step_systems([m.native_kernel for m in masters], stretches)
+    for i, m, rec, k0, failure in zip(together, masters, rows, k0s, failures):
+        n = m.stretch_end(requests[i].steps, rec, failure)
+        if rec is not None:
+            t = m.start_time + (k0 + 1 + np.arange(n)) * m.step_size
+            out[i] = Swim(t, rec[:n], m.signal_index)
+    return out
+
+
+def drive(gen: Generator[SwimRequest, Any, Any]) -> Any:
+    """Run a generator of swim requests alone (each request as its system's own run);
+    returns its value."""
+    try:
+        request = next(gen)
+        while True:
+            request = gen.send(request.system.run(steps=request.steps, record=request.record))
+    except StopIteration as stop:
+        return stop.value
+
+
+def drive_together(gens: Sequence[Generator[SwimRequest, Any, Any]]) -> list[Any]:
+    """Run generators of swim requests in lockstep, each round of requests through
+    `run_requests`; returns their values in order."""
+    values: list[Any] = [None] * len(gens)
+    pending: dict[int, SwimRequest] = {}
+
+    def advance(i: int, sent: Any, first: bool = False) -> None:
+        try:
+            pending[i] = next(gens[i]) if first else gens[i].send(sent)
+        except StopIteration as stop:
+            pending.pop(i, None)
+            values[i] = stop.value
+
+    for i in range(len(gens)):
+        advance(i, None, first=True)
+    while pending:
+        order = sorted(pending)
+        results = run_requests([pending[i] for i in order])
+        for i, res in zip(order, results):
+            advance(i, res)
+    return values
