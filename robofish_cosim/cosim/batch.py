@@ -6,10 +6,15 @@ The same steps as each system's own `run(steps=..., record=...)`, bit for bit: t
 kernel runs each system's stretch exactly as its master's `step` would, and the masters'
 bookkeeping (inputs flushed, counters, end of a run) is theirs (`Master.stretch_begin`,
 `Master.stretch_end`).  A system with a hook due inside its stretch (a disturbance sets
-the current every step) or without the compiled kernel runs on its own.
+the current every step) or without the compiled kernel runs on its own.  With
+`threads` > 1 the batched fish are split into that many shares, each stepped by one C
+call on its own thread: ctypes releases the GIL, and the FMUs hold no global state, so
+instances on different threads do not interfere (FMI 2.0 allows it for distinct
+instances); the results are the same as on one thread.
 """
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from typing import Any, Generator, Sequence
 
@@ -34,8 +39,35 @@ def _batchable(r: SwimRequest) -> bool:
         hk.next_step < m.step_index + r.steps for hk in m._hooks)
 
 
-def run_requests(requests: Sequence[SwimRequest]) -> list[Swim | None]:
-    """Each request done; the compiled ones (two or more) in one kernel call."""
+def _step_in_threads(kernels: list, stretches: list, threads: int) -> list:
+    """`step_systems` of the stretches split into `threads` shares, each share's C call
+    on its own thread (ctypes releases the GIL; the FMU instances share nothing)."""
+    threads = max(1, min(threads, len(kernels)))
+    if threads == 1:
+        return step_systems(kernels, stretches)
+    shares = [range(i, len(kernels), threads) for i in range(threads)]
+    results: list = [None] * threads
+
+    def work(j: int) -> None:
+        results[j] = step_systems([kernels[i] for i in shares[j]], [stretches[i] for i in shares[j]])
+    workers = [threading.Thread(target=work, args=(j,)) for j in range(1, threads)]
+    for w in workers:
+        w.start()
+    try:
+        work(0)
+    finally:
+        for w in workers:
+            w.join()
+    failures: list = [None] * len(kernels)
+    for j, share in enumerate(shares):
+        for i, f in zip(share, results[j]):
+            failures[i] = f
+    return failures
+
+
+def run_requests(requests: Sequence[SwimRequest], threads: int = 1) -> list[Swim | None]:
+    """Each request done; the compiled ones (two or more) in one kernel call (one per
+    thread with `threads` > 1)."""
     together = [i for i, r in enumerate(requests) if _batchable(r)]
     if len(together) < 2:
         together = []
@@ -50,7 +82,7 @@ def run_requests(requests: Sequence[SwimRequest]) -> list[Swim | None]:
             for i, m in zip(together, masters)]
     k0s = [m.step_index for m in masters]
     stretches = [m.stretch_begin(requests[i].steps, rec) for i, m, rec in zip(together, masters, rows)]
-    failures = step_systems([m.native_kernel for m in masters], stretches)
+    failures = _step_in_threads([m.native_kernel for m in masters], stretches, threads)
     for i, m, rec, k0, failure in zip(together, masters, rows, k0s, failures):
         n = m.stretch_end(requests[i].steps, rec, failure)
         if rec is not None:
@@ -70,9 +102,9 @@ def drive(gen: Generator[SwimRequest, Any, Any]) -> Any:
         return stop.value
 
 
-def drive_together(gens: Sequence[Generator[SwimRequest, Any, Any]]) -> list[Any]:
+def drive_together(gens: Sequence[Generator[SwimRequest, Any, Any]], threads: int = 1) -> list[Any]:
     """Run generators of swim requests in lockstep, each round of requests through
-    `run_requests`; returns their values in order."""
+    `run_requests` (on `threads` threads); returns their values in order."""
     values: list[Any] = [None] * len(gens)
     pending: dict[int, SwimRequest] = {}
 
@@ -87,7 +119,7 @@ def drive_together(gens: Sequence[Generator[SwimRequest, Any, Any]]) -> list[Any
         advance(i, None, first=True)
     while pending:
         order = sorted(pending)
-        results = run_requests([pending[i] for i in order])
+        results = run_requests([pending[i] for i in order], threads)
         for i, res in zip(order, results):
             advance(i, res)
     return values

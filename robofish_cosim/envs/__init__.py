@@ -9,7 +9,9 @@
 
 The env is `pike_ncpg.PikeNCPGEnv` (its docstring: spaces, reward, reset, arguments); its parts:
 the co-simulation it swims (`cosimulation`), its rewards and best record (`scoring`), its
-`render()` (`rendering`, drawing with `frame`).
+`render()` (`rendering`, drawing with `frame`).  `vector.PikeNCPGVectorEnv`: N of them in one
+process, their fish stepped together (`gymnasium.make_vec(id, num_envs)` makes it; the
+same results as `vectorization_mode="sync"`, faster).
 """
 from .pike_ncpg import PROTOCOLS, PikeNCPGEnv
 from ..task.objective import REWARDS, action_meaning, apply_action, feasible, observation_of, reward_of, step_reward
@@ -26,4 +28,5 @@ def register() -> None:
         if env_id not in gymnasium.registry:
             # the paper ids take no kwargs (a scenario may then be given: it names its own configuration)
             gymnasium.register(id=env_id, entry_point="robofish_cosim.envs:PikeNCPGEnv", max_episode_steps=30,
+                               vector_entry_point="robofish_cosim.envs.vector:PikeNCPGVectorEnv",
                                kwargs={} if configuration == "paper" else {"configuration": configuration})

@@ -1,11 +1,16 @@
 """The co-simulation behind the env: built on the first reset (from its scenario or servo) and
-warmed up, swum, rested and measured window by window, freed on close and never pickled."""
+warmed up, swum, rested and measured window by window, freed on close and never pickled.
+
+Swims, rests and measured windows are generators of `SwimRequest`s (cosim/batch.py): one
+env drives them alone (`drive`), a batched env drives N envs' together, so that their
+fish step in one kernel call per stretch and compute exactly what N single envs do."""
 from __future__ import annotations
 
 from typing import Any
 
 import numpy as np
 
+from ..cosim.batch import SwimRequest, drive
 from ..cosim.configurations import PAPER
 from ..task.metrics import DEFAULT_IMU_DISTANCE, thermal_equilibrium
 from ..task.objective import observation_of
@@ -56,7 +61,7 @@ class EnvCoSimulation:
                                  "'robot' protocol")
             self._swim_time = self._rest_time = 0.0
             self._system = system
-            self._swim(self.warmup_periods, record=False)
+            drive(self._swim(self.warmup_periods, record=False))
             obs, metrics = self._measure()
             self._initial = (system.snapshot(), obs, metrics, self._swim_time)
         except BaseException:
@@ -65,10 +70,11 @@ class EnvCoSimulation:
             raise
 
     def _swim(self, periods: float, record: bool = True):
-        """`run_periods` of the system, counted as swimming time."""
-        t0 = self._system.time
-        out = self._system.run_periods(periods, record=record)
-        self._swim_time += self._system.time - t0
+        """`run_periods` of the system, counted as swimming time (a generator: see the module doc)."""
+        s = self._system
+        t0 = s.time
+        out = yield SwimRequest(s, s.steps_for(periods / s.command.frequency), record)
+        self._swim_time += s.time - t0
         return out
 
     def _thermal_loads(self) -> list[float] | None:
@@ -77,28 +83,32 @@ class EnvCoSimulation:
         m = self._system.master
         return [float(m.value(f"servo.thermal_load[{i}]")) for i in range(1, JOINTS + 1)]
 
-    def _rest(self, seconds: float) -> dict[str, Any] | None:
+    def _rest(self, seconds: float):
         """The robot rests: amplitudes 0 (the servos hold the joints straight, the windings
         cool at the model's rate), the lags kept; then the CPG parameters come back.
-        Returns info's `rest`: its seconds and the thermal loads before and after."""
+        Returns info's `rest` (a generator): its seconds and the thermal loads before and after."""
         if seconds <= 0:
             return None
         s = self._system
         t0, before = s.time, self._thermal_loads()
         s.set_cpg(amplitudes_deg=[0.0] * JOINTS)
-        s.run(seconds, record=False)
+        yield SwimRequest(s, s.steps_for(seconds), False)
         self._rest_time += s.time - t0
         s.set_cpg(amplitudes_deg=self.amplitudes, phase_lags_deg=self.phase_lags)
         return {"seconds": s.time - t0, "thermal_load_before": before, "thermal_load_after": self._thermal_loads()}
 
     def _measure(self) -> tuple[np.ndarray, dict[str, float]]:
         """Settle, measure, return the observation and the period's figures."""
+        return drive(self._measure_window())
+
+    def _measure_window(self):
+        """`_measure` as a generator (see the module doc)."""
         s = self._system
         if self.settle_periods > 0:
-            self._swim(self.settle_periods, record=False)
+            yield from self._swim(self.settle_periods, record=False)
         m = s.master
         t0, before = m.time, m.signals.copy()
-        swim = self._swim(self.measure_periods)
+        swim = yield from self._swim(self.measure_periods)
         self._last_swim = swim
         mean_u, v_range = float(np.mean(swim.u)), float(np.ptp(swim.v))
         t, rows = np.concatenate([[t0], swim.t]), np.vstack([before, swim.rows])

@@ -13,14 +13,14 @@ from ..task.objective import (DEFAULT_NEGATIVE_SPEED_PENALTY, DEFAULT_POWER_WEIG
                               DEFAULT_YAW_WEIGHT, N_ACTIONS, OBS_HIGH, OBS_LOW, THERMAL_OBS_HIGH, action_meaning,
                               apply_action, check_reward_name, feasible)
 from ..task.paper import JOINTS, PAPER_AMPLITUDES_DEG, PAPER_FREQUENCY_HZ, PAPER_PHASE_LAGS_DEG
+from ..cosim.batch import drive
 from .cosimulation import EnvCoSimulation, servo_scenario
+from .reset_options import reset_settings
 from .rendering import EnvRendering, control_rate
 from .scoring import EnvScoring
 
 DEFAULT_SETTLE_PERIODS = 2.0
 DEFAULT_MEASURE_PERIODS = 1.0
-#: The keys `reset(options=...)` knows, and what they take.
-RESET_OPTIONS = {"to": "'best' or 'initial'", "rest_seconds": "seconds of rest before the episode (protocol 'robot')"}
 #: `protocol`: "robot", a reset changes only the CPG parameters; "paper", a reset restores a
 #: snapshot of the whole co-simulation (the paper's simulated protocol).
 PROTOCOLS = ("robot", "paper")
@@ -324,24 +324,11 @@ class PikeNCPGEnv(EnvScoring, EnvCoSimulation, EnvRendering, gym.Env):
                 "rest_time": self._rest_time, **extra}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        if options is not None and not isinstance(options, Mapping):
-            raise TypeError(f"reset(options = {options!r}): expected a dict (or None) with the known keys: "
-                            + ", ".join(f"{k!r} ({v})" for k, v in RESET_OPTIONS.items())
-                            + ", e.g. options={'to': 'initial'}")
-        unknown = [k for k in (options or {}) if k not in RESET_OPTIONS]
-        if unknown:
-            raise ValueError(f"reset options: unknown key{'s' if len(unknown) > 1 else ''} "
-                             f"{', '.join(repr(k) for k in unknown)} (known keys: "
-                             + ", ".join(f"{k!r} ({v})" for k, v in RESET_OPTIONS.items()) + ")")
-        to = (options or {}).get("to", self.reset_to)
-        if to not in ("best", "initial"):
-            raise ValueError(f"reset options['to'] = {to!r}: expected 'best' or 'initial'")
-        rest = (options or {}).get("rest_seconds", self.rest_seconds)
-        if isinstance(rest, bool) or not isinstance(rest, (int, float)) or not rest >= 0 or not np.isfinite(rest):
-            raise ValueError(f"reset options['rest_seconds'] = {rest!r}: expected a finite number of seconds >= 0")
-        if rest > 0 and self.protocol == "paper":
-            raise ValueError(f"reset options['rest_seconds'] = {rest!r} with protocol 'paper': a rest needs the "
-                             "'robot' protocol")
+        return drive(self.reset_requests(seed=seed, options=options))
+
+    def reset_requests(self, *, seed: int | None = None, options: dict | None = None):
+        """`reset` as a generator of the swims it needs (envs/cosimulation.py's module doc)."""
+        to, rest = reset_settings(options, self.reset_to, self.rest_seconds, self.protocol)
         super().reset(seed=seed)
         built = self._system is None
         if built:
@@ -363,9 +350,9 @@ class PikeNCPGEnv(EnvScoring, EnvCoSimulation, EnvRendering, gym.Env):
             if not built:
                 self._system.restore(snap)
         else:  # the robot swims on: only the CPG parameters change, after a rest if asked
-            rested = self._rest(float(rest))
+            rested = yield from self._rest(float(rest))
             self._system.set_cpg(amplitudes_deg=self.amplitudes, phase_lags_deg=self.phase_lags)
-            obs, metrics = self._measure()
+            obs, metrics = yield from self._measure_window()
             if rested is not None:
                 metrics = {**metrics, "rest": rested}
         if self.render_mode is not None:
@@ -378,6 +365,10 @@ class PikeNCPGEnv(EnvScoring, EnvCoSimulation, EnvRendering, gym.Env):
         return obs.copy(), self._info(metrics)
 
     def step(self, action):
+        return drive(self.step_requests(action))
+
+    def step_requests(self, action):
+        """`step` as a generator of the swims it needs (envs/cosimulation.py's module doc)."""
         if self._system is None:
             raise RuntimeError("call reset() before step()")
         if not self.action_space.contains(action):
@@ -388,7 +379,7 @@ class PikeNCPGEnv(EnvScoring, EnvCoSimulation, EnvRendering, gym.Env):
         if not violated:
             self.amplitudes, self.phase_lags = amplitudes, lags
             self._system.set_cpg(amplitudes_deg=self.amplitudes, phase_lags_deg=self.phase_lags)
-        obs, metrics = self._measure()
+        obs, metrics = yield from self._measure_window()
         if self.render_mode is not None:
             self._path.append(np.column_stack([self._last_swim.x, self._last_swim.y]))
         reward, terminated = self.step_reward(metrics)
