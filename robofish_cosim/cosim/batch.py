@@ -1,6 +1,7 @@
 """Stepping several systems together: each `SwimRequest` (a PikeSystem, a number of
 steps, whether to record them) in one call of the compiled kernel where every system can
-take it (a batched env's N fish), else one system after the other.
+take it (a batched env's N fish), else one system after the other; and their measured
+windows' metrics (`MetricsRequest`) in one vectorised pass.
 
 The same steps as each system's own `run(steps=..., record=...)`, bit for bit: the C
 kernel runs each system's stretch exactly as its master's `step` would, and the masters'
@@ -20,7 +21,7 @@ from typing import Any, Generator, Sequence
 
 import numpy as np
 
-from .fish import PikeSystem, Swim
+from .fish import PikeSystem, Swim, metrics_of_windows
 from .native_kernel import step_systems
 
 
@@ -31,6 +32,23 @@ class SwimRequest:
     system: PikeSystem
     steps: int
     record: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class MetricsRequest:
+    """`system.window_metrics(t, rows, imu_distance)`, to be computed with others'
+    (`fish.metrics_of_windows`: one pass for all)."""
+
+    system: PikeSystem
+    t: np.ndarray
+    rows: np.ndarray
+    imu_distance: float
+
+
+def _answer(request):
+    if isinstance(request, MetricsRequest):
+        return request.system.window_metrics(request.t, request.rows, request.imu_distance)
+    return request.system.run(steps=request.steps, record=request.record)
 
 
 def _batchable(r: SwimRequest) -> bool:
@@ -91,20 +109,21 @@ def run_requests(requests: Sequence[SwimRequest], threads: int = 1) -> list[Swim
     return out
 
 
-def drive(gen: Generator[SwimRequest, Any, Any]) -> Any:
-    """Run a generator of swim requests alone (each request as its system's own run);
-    returns its value."""
+def drive(gen: Generator[SwimRequest | MetricsRequest, Any, Any]) -> Any:
+    """Run a generator of swim and metrics requests alone (each a system's own run or
+    window_metrics); returns its value."""
     try:
         request = next(gen)
         while True:
-            request = gen.send(request.system.run(steps=request.steps, record=request.record))
+            request = gen.send(_answer(request))
     except StopIteration as stop:
         return stop.value
 
 
-def drive_together(gens: Sequence[Generator[SwimRequest, Any, Any]], threads: int = 1) -> list[Any]:
-    """Run generators of swim requests in lockstep, each round of requests through
-    `run_requests` (on `threads` threads); returns their values in order."""
+def drive_together(gens: Sequence[Generator[SwimRequest | MetricsRequest, Any, Any]], threads: int = 1) -> list[Any]:
+    """Run generators of requests in lockstep: each round's swims through `run_requests`
+    (on `threads` threads), its measured windows through one `metrics_of_windows`;
+    returns their values in order."""
     values: list[Any] = [None] * len(gens)
     pending: dict[int, SwimRequest] = {}
 
@@ -118,8 +137,11 @@ def drive_together(gens: Sequence[Generator[SwimRequest, Any, Any]], threads: in
     for i in range(len(gens)):
         advance(i, None, first=True)
     while pending:
-        order = sorted(pending)
-        results = run_requests([pending[i] for i in order], threads)
-        for i, res in zip(order, results):
-            advance(i, res)
+        swims = sorted(i for i, r in pending.items() if isinstance(r, SwimRequest))
+        windows = sorted(i for i, r in pending.items() if isinstance(r, MetricsRequest))
+        results = dict(zip(swims, run_requests([pending[i] for i in swims], threads)))
+        results.update(zip(windows, metrics_of_windows([(pending[i].system, pending[i].t, pending[i].rows,
+                                                         pending[i].imu_distance) for i in windows])))
+        for i in sorted(results):
+            advance(i, results[i])
     return values

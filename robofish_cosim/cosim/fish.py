@@ -39,6 +39,7 @@ from .system import CPG_INPUTS, CURRENT_INPUTS, PIKE_NCPG, SystemDescription
 from ..task.command import CPGCommand, cpg_inputs
 from ..task.metrics import DEFAULT_IMU_DISTANCE, SwimInputs, swim_metrics
 from ..task.paper import JOINTS
+from ..task.window_metrics import window_metrics_dicts
 
 #: Default communication step (s); docs/accuracy.md says why.
 DEFAULT_COMM_STEP = 0.01
@@ -147,6 +148,28 @@ def swim_inputs(t: np.ndarray, rows: np.ndarray, index: Mapping[str, int], geome
                  for k, ref in SWIM_JOINT_ARRAYS.items()}
     return SwimInputs(t=np.asarray(t, float), **{k: rows[:, index[f"pike.{k}"]] for k in SWIM_SCALARS},
                       tip_x=tip[:, 0], tip_y=tip[:, 1], **per_joint)
+
+
+def metrics_of_windows(windows: Sequence[tuple["PikeSystem", np.ndarray, np.ndarray, float]]) -> list[dict]:
+    """`PikeSystem.window_metrics` of each (system, t, rows, imu_distance): the windows of
+    at most one period (a step's measured window) with the same frequency, fish, IMU point
+    and number of samples in one pass (task/window_metrics.py), the others one by one
+    (`swim_metrics`); the same figures for a window whatever it is measured with."""
+    from .body import BodyGeometry
+    out: list[dict | None] = [None] * len(windows)
+    groups: dict[tuple, list[int]] = {}
+    inputs, facts = [], []
+    for i, (system, t, rows, imu) in enumerate(windows):
+        geometry = BodyGeometry.of_system(system)
+        inputs.append(swim_inputs(t, rows, system.master.signal_index, geometry))
+        facts.append((system.command.frequency, system.fish_mass(), geometry.length, float(imu)))
+        signals = tuple(getattr(inputs[-1], k) is None for k in SwimInputs.__dataclass_fields__)
+        groups.setdefault((facts[-1], len(t), signals), []).append(i)
+    for (fact, _, _), members in groups.items():
+        got = window_metrics_dicts([inputs[i] for i in members], *fact)
+        for n, i in enumerate(members):
+            out[i] = got[n] if got is not None else swim_metrics(inputs[i], *fact)
+    return out
 
 
 class PikeSystem:
@@ -324,11 +347,8 @@ class PikeSystem:
     def window_metrics(self, t: np.ndarray, rows: np.ndarray, imu_distance: float = DEFAULT_IMU_DISTANCE) -> dict:
         """`task.metrics.swim_metrics` of a window of this system's recorded rows (the first
         row at the window's start, e.g. `master.signals` before stepping) at the CPG's
-        current frequency, with this fish's mass and body length."""
-        from .body import BodyGeometry
-        geometry = BodyGeometry.of_system(self)
-        return swim_metrics(swim_inputs(t, rows, self.master.signal_index, geometry), self.command.frequency,
-                            self.fish_mass(), geometry.length, imu_distance)
+        current frequency, with this fish's mass and body length (`metrics_of_windows`)."""
+        return metrics_of_windows([(self, t, rows, imu_distance)])[0]
 
     def fish_mass(self) -> float:
         """Mass of the whole fish (kg), from the pike's parameters."""

@@ -1,16 +1,17 @@
 """The co-simulation behind the env: built on the first reset (from its scenario or servo) and
 warmed up, swum, rested and measured window by window, freed on close and never pickled.
 
-Swims, rests and measured windows are generators of `SwimRequest`s (cosim/batch.py): one
-env drives them alone (`drive`), a batched env drives N envs' together, so that their
-fish step in one kernel call per stretch and compute exactly what N single envs do."""
+Swims, rests and measured windows are generators of `SwimRequest`s and `MetricsRequest`s
+(cosim/batch.py): one env drives them alone (`drive`), a batched env drives N envs'
+together, so that their fish step in one kernel call per stretch, their windows are
+measured in one pass, and each computes exactly what a single env does."""
 from __future__ import annotations
 
 from typing import Any
 
 import numpy as np
 
-from ..cosim.batch import SwimRequest, drive
+from ..cosim.batch import MetricsRequest, SwimRequest, drive
 from ..cosim.configurations import PAPER
 from ..task.metrics import DEFAULT_IMU_DISTANCE, thermal_equilibrium
 from ..task.objective import observation_of
@@ -112,7 +113,8 @@ class EnvCoSimulation:
         self._last_swim = swim
         mean_u, v_range = float(np.mean(swim.u)), float(np.ptp(swim.v))
         t, rows = np.concatenate([[t0], swim.t]), np.vstack([before, swim.rows])
-        metrics = {"mean_u": mean_u, "v_range": v_range, **self._swim_metrics(t, rows)}
+        window = yield MetricsRequest(s, t, rows, self.metric_imu_distance)
+        metrics = {"mean_u": mean_u, "v_range": v_range, **self._window_metrics(window)}
         load = None
         if self._servo_constants is not None:
             index = m.signal_index
@@ -123,9 +125,9 @@ class EnvCoSimulation:
         metrics["reward"] = self.window_reward(metrics)
         return observation_of(self.amplitudes, self.phase_lags, mean_u, load if self.observe_thermal else None), metrics
 
-    def _swim_metrics(self, t: np.ndarray, rows: np.ndarray) -> dict[str, Any]:
-        """`task.metrics.swim_metrics` of the measured window (rows from its start)."""
-        out = self._system.window_metrics(t, rows, self.metric_imu_distance)
+    @staticmethod
+    def _window_metrics(out: dict[str, Any]) -> dict[str, Any]:
+        """What info keeps of `task.metrics.swim_metrics` of the measured window."""
         return {k: v for k, v in out.items() if k not in ("mean_forward_speed", "lateral_velocity_range",
                                                           "mean_ground_velocity", "max_thermal_load")}
 
