@@ -1,11 +1,11 @@
-"""The master's plans and layout, its kernel (against the generated one bench/cosim.py
-keeps), tracebacks from inside the kernel, and noSetFMUStatePriorToCurrentPoint against
-a test FMU that holds the master to it."""
+"""The master's plans and layout, its two kernels (the compiled one against the Python
+loop: Gauss-Seidel in either order, Jacobi, gathered inputs), tracebacks from inside the
+Python loop, and noSetFMUStatePriorToCurrentPoint against a test FMU that holds the
+master to it."""
 from __future__ import annotations
 
 import dataclasses
 import gc
-import importlib.util
 import traceback
 from pathlib import Path
 
@@ -22,18 +22,6 @@ from testfmus import flagcheck_fmu
 
 ROOT = Path(__file__).resolve().parent.parent
 H = 0.01
-
-
-def _bench():
-    spec = importlib.util.spec_from_file_location("bench_cosim", ROOT / "bench" / "cosim.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-@pytest.fixture(scope="module")
-def bench():
-    return _bench()
 
 
 @pytest.fixture(scope="module")
@@ -92,14 +80,13 @@ def _current_ramp(fish):
 
 @pytest.mark.parametrize("scheme,order", [("gauss-seidel", ("pike", "ncpg")), ("gauss-seidel", ("ncpg", "pike")),
                                           ("jacobi", ("pike", "ncpg"))])
-def test_loop_and_generated_kernel_give_identical_signals(bench, scheme, order):
+def test_python_loop_and_compiled_kernel_give_identical_signals(scheme, order, monkeypatch):
     """Input derivatives on and off, CPG changes by a hook, a snapshot restored: bitwise identical."""
     out = []
-    for generated in (False, True):
+    for kernel in ("python", "native"):
+        monkeypatch.setenv("ROBOFISH_KERNEL", kernel)
         with PikeSystem(H, scheme=scheme, order=order) as fish:
-            if generated:
-                src = bench.use_generated_kernel(fish.master, record=True)
-                assert "do0(c0, t, h, no_set_prior)" in src
+            assert fish.master.kernel == kernel
             _current_ramp(fish)
             fish.add_hook(lambda f: f.set_cpg(frequency=1.2, amplitudes_deg=[12, 16, 20, 24]), every=0, first=90)
             a = fish.run(steps=150)
@@ -114,14 +101,13 @@ def test_loop_and_generated_kernel_give_identical_signals(bench, scheme, order):
     assert np.ptp(out[0][:, fish.master.index("pike.current_x")]) > 0  # the derivatives were in use
 
 
-def test_loop_and_generated_kernel_agree_on_gathered_inputs(bench):
+def test_python_loop_and_compiled_kernel_agree_on_gathered_inputs():
     out = []
-    for generated in (False, True):
+    for kernel in ("python", "native"):
         fmus = {n: FMU(fmu_path("NCPG"), n) for n in "abc"}
         with Master(fmus, [("a.theta[1]", "c.offset[1]"), ("b.theta[2]", "c.offset[2]")], 0.005,
-                    scheme="jacobi", parameters={"b": {"frequency": 1.7}}) as m:
-            if generated:
-                bench.use_generated_kernel(m, record=True)
+                    scheme="jacobi", parameters={"b": {"frequency": 1.7}}, kernel=kernel) as m:
+            assert m.kernel == kernel and m.plans[2].gather is not None
             m.initialize()
             rows = np.empty((300, len(m.signals)))
             m.step(300, record=rows)
@@ -141,13 +127,12 @@ def _failing_do_step(fmu, at_call):
     fmu.fmi2 = dataclasses.replace(fmu.fmi2, doStep=do_step)
 
 
-@pytest.mark.parametrize("generated", [False, True])
-def test_traceback_from_inside_the_kernel_shows_its_line(bench, generated):
+def test_traceback_from_inside_the_python_loop_shows_its_line():
+    """(An entry point replaced by a Python function: the compiled kernel cannot call it.)"""
     fmus = {"a": FMU(fmu_path("NCPG"), "a")}
     _failing_do_step(fmus["a"], at_call=4)
     with Master(fmus, [], H) as m:
-        if generated:
-            bench.use_generated_kernel(m)
+        assert m.kernel == "python" and "Python functions" in m.kernel_reason
         m.initialize()
         with pytest.raises(RuntimeError, match="injected failure"):
             try:
@@ -155,9 +140,7 @@ def test_traceback_from_inside_the_kernel_shows_its_line(bench, generated):
             except RuntimeError:
                 tb = traceback.format_exc()
                 raise
-        line = "st = do0(c0, t, h, no_set_prior)" if generated else "st = do_step(c, t, h, no_set_prior)"
-        assert line in tb
-        assert ("<generated master kernel" in tb) == generated
+        assert "st = do_step(c, t, h, no_set_prior)" in tb
         assert m.step_index == 3  # three complete steps counted; stepping on needs a restore or reset
         with pytest.raises(Exception, match="cut off"):
             m.step(1)
