@@ -173,7 +173,6 @@ class NativeKernel:
         s.entries, s.n_entries, s.der_active = ctypes.addressof(self._entries), len(entries), ctypes.addressof(self._der)
         s.signals, s.n_signals = signals.ctypes.data, len(signals)
         self._failure = RfFailure()
-        self._row_bytes = 8 * len(signals)
 
     def stretch(self, k0: int, n: int, t0: float, h: float, rec: np.ndarray | None, no_set_prior: int) -> RfStretch:
         """This master's next `n` steps as the C kernel takes them."""
