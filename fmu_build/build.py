@@ -25,6 +25,7 @@ flags and the same ``fmu_src/common/`` wrapper, each into its model folder's ``f
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import shutil
 import sys
@@ -33,8 +34,9 @@ from pathlib import Path
 
 from .compile import CROSS_CC, ENV_WIN64, compile_model, compile_win64, win64_mode, win64_wanted
 from .documentation import documentation
-from .header import variables_header
+from .header import fmi3_variables_header, variables_header
 from .model_xml import model_description
+from .model_xml3 import PLATFORM_TUPLES, instantiation_token, model_description3
 from .pack import pack
 from .errors import BuildError
 from .schema import load_model
@@ -45,16 +47,26 @@ NO_CROSS_COMPILER = (f"note: {CROSS_CC} not found: the FMUs carry binaries/linux
                      "(install Debian's gcc-mingw-w64-x86-64, e.g. `make win64-tools`, for binaries/win64)")
 
 
+#: Where the FMI 3.0 twins go, below the output folder of the FMI 2.0 FMUs (whose paths
+#: stay ``<out>/<Model>.fmu``): ``fmus/fmi3/NCPG.fmu``, ``fmus/sanitize/fmi3/NCPG.fmu``.
+FMI3_SUBDIR = "fmi3"
+#: ``--fmi-version``'s choices, and the versions each builds.
+FMI_VERSIONS = {"2": (2,), "3": (3,), "both": (2, 3)}
+
+
 def build_model(folder: Path, out_dir: Path, sanitize: bool = False, validate: bool = True,
-                win64: bool | None = None) -> Path:
+                win64: bool | None = None, fmi_version: int = 2) -> Path:
     """Build one model folder into ``out_dir/<Model>.fmu`` and return its path.
 
     ``win64``: also cross-compile ``binaries/win64`` (True), not (False), or where the
     cross compiler is found and ``$ROBOFISH_WIN64`` allows (None; never for ``sanitize``).
     The linux64 binary is compiled the same way either way.  The archive is written
     beside the target as ``<Model>.fmu.part`` and only replaces the previous FMU once it
-    has been validated."""
+    has been validated.  ``fmi_version`` 3: the FMI 3.0 twin on ``fmi3_wrapper.c``
+    (binaries/x86_64-linux only: no win64 binary yet)."""
     model = load_model(folder)
+    if fmi_version == 3:
+        return _build_fmi3(model, out_dir, sanitize, validate)
     win64 = win64_wanted(sanitize) if win64 is None else (win64 and not sanitize)
     out_dir.mkdir(parents=True, exist_ok=True)
     fmu = out_dir / f"{model.name}.fmu"
@@ -74,23 +86,54 @@ def build_model(folder: Path, out_dir: Path, sanitize: bool = False, validate: b
         part = fmu.with_suffix(".fmu.part")
         pack(part, model, model_description(model, list(sources), source_date(model.folder)), libs, sources,
              documentation(model))
-        if validate:
-            try:
-                validate_archive(part, model.name)
-            except BuildError:
-                part.unlink()
-                raise
-        os.replace(part, fmu)
+        _validate_into_place(part, fmu, model.name, validate)
     return fmu
 
 
+def _build_fmi3(model, out_dir: Path, sanitize: bool, validate: bool) -> Path:
+    """The FMI 3.0 twin of ``model`` into ``out_dir/<Model>.fmu`` (see `build_model`)."""
+    model = dataclasses.replace(model, guid=instantiation_token(model.guid))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fmu = out_dir / f"{model.name}.fmu"
+    with tempfile.TemporaryDirectory(prefix=f"build3_{model.name}_") as tmp:
+        gen = Path(tmp) / "gen"
+        gen.mkdir()
+        (gen / "variables.h").write_text(variables_header(model))
+        (gen / "variables3.h").write_text(fmi3_variables_header(model))
+        lib = Path(tmp) / f"{model.name}.so"
+        compile_model(model, gen, lib, sanitize, fmi_version=3)
+        sources = archive_sources(model.folder, gen / "variables.h", gen / "variables3.h")
+        part = fmu.with_suffix(".fmu.part")
+        pack(part, model, model_description3(model, model.guid, source_date(model.folder)), {"linux64": lib},
+             sources, documentation(model), platform_folders=PLATFORM_TUPLES)
+        _validate_into_place(part, fmu, model.name, validate)
+    return fmu
+
+
+def _validate_into_place(part: Path, fmu: Path, name: str, validate: bool) -> None:
+    if validate:
+        try:
+            validate_archive(part, name)
+        except BuildError:
+            part.unlink()
+            raise
+    os.replace(part, fmu)
+
+
+def fmi_out(out_dir: Path, fmi_version: int) -> Path:
+    """The folder an FMU of ``fmi_version`` is built into, for ``out_dir`` of the FMI 2.0 ones."""
+    return out_dir / FMI3_SUBDIR if fmi_version == 3 else out_dir
+
+
 def build_all(out_dir: Path = DEFAULT_OUT, sanitize: bool = False, models: list[str] | None = None,
-              win64: bool | None = None) -> list[Path]:
-    """Build every model (or the named ones) into ``out_dir`` (``win64`` as for `build_model`)."""
+              win64: bool | None = None, fmi_versions: tuple[int, ...] = (2,)) -> list[Path]:
+    """Build every model (or the named ones) into ``out_dir`` (``win64`` as for `build_model`),
+    for each of ``fmi_versions`` (the FMI 3.0 twins into `fmi_out`)."""
     folders = model_folders()
     if not folders:
         raise BuildError(f"no model folders (*/model.toml) under {SRC}: build from a source checkout")
-    return [build_model(f, out_dir, sanitize, win64=win64) for f in _named(folders, models)]
+    return [build_model(f, fmi_out(out_dir, v), sanitize, win64=win64, fmi_version=v)
+            for v in fmi_versions for f in _named(folders, models)]
 
 
 def _named(folders: list[Path], models: list[str] | None) -> list[Path]:
@@ -127,14 +170,16 @@ def model_out(folder: Path) -> Path:
 
 
 def build_model_dir(model_dir: Path, out_dir: Path | None = None, sanitize: bool = False,
-                    models: list[str] | None = None, win64: bool | None = None) -> list[Path]:
+                    models: list[str] | None = None, win64: bool | None = None,
+                    fmi_versions: tuple[int, ...] = (2,)) -> list[Path]:
     """Build the models of ``model_dir`` (`model_dir_folders`; or the named ones) into
     ``out_dir`` (default: each into `model_out`, ``sanitize/`` below it for the sanitizer
-    build), with the project's flags and shared wrapper."""
+    build), with the project's flags and shared wrapper (the FMI 3.0 twins into `fmi_out`)."""
     folders = _named(model_dir_folders(model_dir), models)
-    return [build_model(f, out_dir if out_dir is not None else
-                        (model_out(f) / "sanitize" if sanitize else model_out(f)), sanitize, win64=win64)
-            for f in folders]
+    return [build_model(f, fmi_out(out_dir if out_dir is not None else
+                                   (model_out(f) / "sanitize" if sanitize else model_out(f)), v),
+                        sanitize, win64=win64, fmi_version=v)
+            for v in fmi_versions for f in folders]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -149,7 +194,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model-dir", type=Path, default=None,
                     help="build the models of this folder instead of fmu_src/'s: the folder itself if it holds a "
                          "model.toml, else each subfolder that does (e.g. from `robofish new-fmu NAME`)")
+    ap.add_argument("--fmi-version", choices=sorted(FMI_VERSIONS), default="2",
+                    help="FMI 2.0 FMUs (2, the default: <out>/<Model>.fmu), their FMI 3.0 twins (3: "
+                         f"<out>/{FMI3_SUBDIR}/<Model>.fmu) or both")
     args = ap.parse_args(argv)
+    versions = FMI_VERSIONS[args.fmi_version]
     if shutil.which("gcc") is None:
         print("error: gcc not found on PATH", file=sys.stderr)
         return 2
@@ -165,8 +214,9 @@ def main(argv: list[str] | None = None) -> int:
         win64 = win64_wanted(args.sanitize, args.win64)
         if not args.sanitize and not win64 and win64_mode(args.win64) == "auto":
             print(NO_CROSS_COMPILER, file=sys.stderr)
-        built = (build_model_dir(args.model_dir, out, args.sanitize, args.models, win64=win64)
-                 if args.model_dir is not None else build_all(out, args.sanitize, args.models, win64=win64))
+        built = (build_model_dir(args.model_dir, out, args.sanitize, args.models, win64=win64, fmi_versions=versions)
+                 if args.model_dir is not None else
+                 build_all(out, args.sanitize, args.models, win64=win64, fmi_versions=versions))
         for p in built:
             print(f"built {p.relative_to(ROOT) if p.is_relative_to(ROOT) else p}")
     except BuildError as e:

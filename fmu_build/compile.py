@@ -64,17 +64,22 @@ def compile_flags(sanitize: bool) -> list[str]:
     return [f for f in CFLAGS if f != "-O2"] + SANITIZE_FLAGS + ["-O1"]
 
 
-def _sources(model: Model) -> list[Path]:
-    return [COMMON / "fmi2_wrapper.c", *sorted(model.folder.glob("*.c"))]
+def wrapper(fmi_version: int) -> Path:
+    """The shared wrapper of FMI version 2 or 3 (``fmu_src/common/fmi<N>_wrapper.c``)."""
+    return COMMON / f"fmi{fmi_version}_wrapper.c"
+
+
+def _sources(model: Model, fmi_version: int = 2) -> list[Path]:
+    return [wrapper(fmi_version), *sorted(model.folder.glob("*.c"))]
 
 
 def _includes(model: Model, gen_dir: Path) -> list[str]:
     return [f"-I{gen_dir}", f"-I{COMMON}", f"-I{model.folder}", f"-I{fmpy_include_dir()}"]
 
 
-def compile_command(model: Model, gen_dir: Path, out_lib: Path, sanitize: bool) -> list[str]:
+def compile_command(model: Model, gen_dir: Path, out_lib: Path, sanitize: bool, fmi_version: int = 2) -> list[str]:
     return ["gcc", *compile_flags(sanitize), "-shared", *_includes(model, gen_dir),
-            *map(str, _sources(model)), "-o", str(out_lib), "-lm"]
+            *map(str, _sources(model, fmi_version)), "-o", str(out_lib), "-lm"]
 
 
 def win64_compile_command(model: Model, gen_dir: Path, out_dll: Path, cc: str = CROSS_CC) -> list[str]:
@@ -123,9 +128,10 @@ def _run(cmd: list[str], what: str, model: Model) -> None:
                          f"command: {' '.join(cmd)}")
 
 
-def compile_model(model: Model, gen_dir: Path, out_lib: Path, sanitize: bool) -> None:
-    """Compile ``model`` (its generated ``variables.h`` in ``gen_dir``) into ``out_lib``."""
-    _run(compile_command(model, gen_dir, out_lib, sanitize), "gcc", model)
+def compile_model(model: Model, gen_dir: Path, out_lib: Path, sanitize: bool, fmi_version: int = 2) -> None:
+    """Compile ``model`` (its generated ``variables.h``, and ``variables3.h`` for FMI 3.0,
+    in ``gen_dir``) on the wrapper of ``fmi_version`` into ``out_lib``."""
+    _run(compile_command(model, gen_dir, out_lib, sanitize, fmi_version), "gcc", model)
 
 
 def compile_win64(model: Model, gen_dir: Path, out_dll: Path) -> None:

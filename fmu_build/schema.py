@@ -71,6 +71,11 @@ class Scalar:
     max: float | None
     description: str
     vr: int = -1
+    # the model.toml variable this scalar is an element of (FMI 3.0 makes it one array
+    # variable): its name, its size (None: a scalar) and its description before "{i}" is filled in
+    base: str = ""
+    size: int | None = None
+    base_description: str = ""
 
 
 @dataclass
@@ -241,4 +246,44 @@ def _add_variable(model: Model, path: Path, k: int, var: dict, seen: set[str]) -
         if s is not None and vtype == "Real" and ((lo is not None and s < lo) or (hi is not None and s > hi)):
             _fail(path, f"{where}.start", s, f"a value inside [{lo}, {hi}]")
         model.scalars.append(Scalar(sname, cname, vtype, causality, variability, initial, s,
-                                    unit, lo, hi, desc))
+                                    unit, lo, hi, desc, base=vname, size=size, base_description=var["description"]))
+
+
+@dataclass
+class Fmi3Variable:
+    """One FMI 3.0 variable: a model.toml variable, an array of its scalars where it has a
+    ``size`` (the per-joint variables), else the one scalar.  ``vr``: its FMI 3.0 value
+    reference (0 is the independent variable ``time``)."""
+    vr: int
+    name: str
+    scalars: list[Scalar]
+
+    @property
+    def first(self) -> Scalar:
+        return self.scalars[0]
+
+    @property
+    def is_array(self) -> bool:
+        return self.first.size is not None
+
+
+#: FMI 3.0 value reference of the independent variable ``time``.
+FMI3_TIME_VR = 0
+#: model.toml's types as FMI 3.0's.
+FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
+
+
+def fmi3_variables(model: Model) -> list[Fmi3Variable]:
+    """The model's FMI 3.0 variables (``time`` apart), in FMI 2.0 value-reference order of
+    their first elements, numbered from 1.  Each array's scalars are consecutive FMI 2.0
+    value references, which the FMI 3.0 wrapper relies on (checked here)."""
+    groups: dict[str, list[Scalar]] = {}
+    for s in model.by_vr():
+        groups.setdefault(s.base or s.name, []).append(s)
+    out = []
+    for k, (name, scalars) in enumerate(groups.items()):
+        if [s.vr for s in scalars] != list(range(scalars[0].vr, scalars[0].vr + len(scalars))):
+            raise BuildError(f"{model.folder / 'model.toml'}: variable '{name}': its elements do not have consecutive "
+                             "value references")
+        out.append(Fmi3Variable(k + 1, name, scalars))
+    return out

@@ -65,10 +65,15 @@ def source_guid(folder: Path) -> str:
     return "{" + str(uuid.UUID(bytes=h.digest()[:16], version=4)) + "}"
 
 
-def archive_sources(folder: Path, variables_h: Path) -> dict[str, Path]:
-    """What goes into the archive's ``sources/``: archive name -> file."""
-    sources = {"fmi2_wrapper.c": COMMON / "fmi2_wrapper.c", "model.h": COMMON / "model.h",
-               "variables.h": variables_h}
+def archive_sources(folder: Path, variables_h: Path, variables3_h: Path | None = None) -> dict[str, Path]:
+    """What goes into the archive's ``sources/``: archive name -> file (the FMI 3.0 wrapper
+    and its ``variables3.h`` when ``variables3_h`` is given, else the FMI 2.0 wrapper)."""
+    if variables3_h is None:
+        sources = {"fmi2_wrapper.c": COMMON / "fmi2_wrapper.c", "model.h": COMMON / "model.h",
+                   "variables.h": variables_h}
+    else:
+        sources = {"fmi3_wrapper.c": COMMON / "fmi3_wrapper.c", "model.h": COMMON / "model.h",
+                   "variables.h": variables_h, "variables3.h": variables3_h}
     for p in sorted(folder.iterdir()):
         if p.suffix in (".c", ".h"):
             sources[p.name] = p

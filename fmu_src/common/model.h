@@ -1,5 +1,5 @@
-/* The contract between the shared FMI 2.0 co-simulation wrapper (fmi2_wrapper.c)
- * and one model.  A model folder provides:
+/* The contract between the shared co-simulation wrappers (fmi2_wrapper.c for FMI 2.0,
+ * fmi3_wrapper.c for FMI 3.0) and one model.  A model folder provides:
  *   model.toml     its variables and model description data (read by build_fmus.py,
  *                  which generates variables.h: value-reference enums, start values,
  *                  ranges, causality tables, MODEL_GUID, MODEL_IDENTIFIER);
@@ -11,7 +11,12 @@
 #define ROBOFISH_MODEL_H
 
 #include <stdint.h>
-#include "fmi2Functions.h"
+/* The contract's types are FMI 2.0's (fmi2Status, fmi2Real, fmi2Integer, fmi2Boolean,
+ * fmi2ValueReference) from its type-only header, which declares no function: the model
+ * code is the same under either wrapper, and fmi3_wrapper.c maps FMI 3.0's types onto
+ * them (the status codes OK..Fatal are numbered alike; Float64 is double, Int32 int,
+ * Boolean stored as fmi2True/fmi2False).  Each wrapper includes its own fmiXFunctions.h. */
+#include "fmi2FunctionTypes.h"
 #include "variables.h"
 #include "model_state.h"
 
