@@ -747,6 +747,65 @@ fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueRefere
     return fmi3Error;
 }
 
+/* Model exchange and scheduled execution: declared in fmi3Functions.h and looked up by
+ * importers that load every function (fmpy does), refused since the FMU is co-simulation only. */
+#define CS_ONLY "the FMU is co-simulation only"
+
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
+    NOT_PROVIDED("fmi3EnterContinuousTimeMode", CS_ONLY);
+}
+
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation) {
+    (void)noSetFMUStatePriorToCurrentPoint; (void)enterEventMode; (void)terminateSimulation;
+    NOT_PROVIDED("fmi3CompletedIntegratorStep", CS_ONLY);
+}
+
+fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
+    (void)time;
+    NOT_PROVIDED("fmi3SetTime", CS_ONLY);
+}
+
+fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[], size_t nContinuousStates) {
+    (void)continuousStates; (void)nContinuousStates;
+    NOT_PROVIDED("fmi3SetContinuousStates", CS_ONLY);
+}
+
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[], size_t nContinuousStates) {
+    (void)derivatives; (void)nContinuousStates;
+    NOT_PROVIDED("fmi3GetContinuousStateDerivatives", CS_ONLY);
+}
+
+fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t nEventIndicators) {
+    (void)eventIndicators; (void)nEventIndicators;
+    NOT_PROVIDED("fmi3GetEventIndicators", CS_ONLY);
+}
+
+fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[], size_t nContinuousStates) {
+    (void)continuousStates; (void)nContinuousStates;
+    NOT_PROVIDED("fmi3GetContinuousStates", CS_ONLY);
+}
+
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t nContinuousStates) {
+    (void)nominals; (void)nContinuousStates;
+    NOT_PROVIDED("fmi3GetNominalsOfContinuousStates", CS_ONLY);
+}
+
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
+    (void)nEventIndicators;
+    NOT_PROVIDED("fmi3GetNumberOfEventIndicators", CS_ONLY);
+}
+
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates) {
+    (void)nContinuousStates;
+    NOT_PROVIDED("fmi3GetNumberOfContinuousStates", CS_ONLY);
+}
+
+fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference, fmi3Float64 activationTime) {
+    (void)clockReference; (void)activationTime;
+    NOT_PROVIDED("fmi3ActivateModelPartition", CS_ONLY);
+}
+
 /* ---------------------------------------------------------------- FMU states */
 
 static const char *snapshot_identity_problem(const FmuSnapshot *snap) {
