@@ -10,7 +10,7 @@ from .lazy import lazy_verb
 def _build(args) -> int:
     import fmu_build
     from ..paths import fmu_dir
-    argv = list(args.models) + (["--sanitize"] if args.sanitize else [])
+    argv = list(args.models) + (["--sanitize"] if args.sanitize else []) + ["--fmi-version", args.fmi_version]
     if args.model_dir is not None:
         argv += ["--model-dir", str(args.model_dir)]
     out = args.out if args.out is not None else (None if args.model_dir is not None else fmu_dir())
@@ -63,6 +63,9 @@ def add_parsers(sub) -> None:
                         "else each subfolder that does; each into its folder's fmus/ unless --out (docs/new_fmu.md)")
     p.add_argument("--out", type=Path, default=None,
                    help=f"output folder (default: {FMU_DIR}; with --model-dir: each model folder's fmus/)")
+    p.add_argument("--fmi-version", choices=["2", "3", "both"], default="2",
+                   help="the FMI 2.0 FMUs (2, the default; the ones the master runs), their FMI 3.0 twins "
+                        "(3: into <out>/fmi3/, e.g. fmus/fmi3/Pike.fmu; docs/interop.md) or both")
     p.set_defaults(func=_build)
 
     p = sub.add_parser("new-fmu", help="a C FMU project of your own on the shared FMI wrapper: NAME/ with model.toml, "
