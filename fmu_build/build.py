@@ -105,7 +105,7 @@ def _build_fmi3(model, out_dir: Path, sanitize: bool, validate: bool) -> Path:
         sources = archive_sources(model.folder, gen / "variables.h", gen / "variables3.h")
         part = fmu.with_suffix(".fmu.part")
         pack(part, model, model_description3(model, model.guid, source_date(model.folder)), {"linux64": lib},
-             sources, documentation(model), platform_folders=PLATFORM_TUPLES)
+             sources, documentation(model, fmi_version=3), platform_folders=PLATFORM_TUPLES)
         _validate_into_place(part, fmu, model.name, validate)
     return fmu
 

@@ -44,3 +44,4 @@ def test_random_fmi3_call_sequences_break_nothing(fmi3_sanitized, tmp_path):
     m = re.search(r"fuzz3 OK: seed \d+, (\d+) sequences, (\d+) calls, (\d+) resealed states refused", r.stdout)
     assert m and int(m.group(1)) == SEQUENCES and int(m.group(2)) > 20 * SEQUENCES, r.stdout
     assert int(m.group(3)) > 0, r.stdout   # the content checks behind a valid checksum ran
+    print(m.group(0))

@@ -372,6 +372,10 @@ static int check_refs(ModelInstance *comp, const char *fn, const fmi3ValueRefere
     for (size_t k = 0; k < nvr; k++) {
         unsigned first = 0, size = 0;
         if (time_ok && vr[k] == FMI3_TIME_VR) { total += 1; continue; }
+        if (vr[k] == FMI3_TIME_VR && type == FMI3_FLOAT64) {
+            LOG_ERR(comp, "%s: vr %u is 'time', the independent variable, which cannot be set", fn, vr[k]);
+            return 0;
+        }
         if (!resolve(vr[k], type, &first, &size)) {
             LOG_ERR(comp, "%s: %u is not the value reference of a%s %s variable of %s", fn, vr[k],
                     type_name[0] == 'I' ? "n" : "", type_name, MODEL_IDENTIFIER);
