@@ -5,8 +5,9 @@ One module per job:
 - `errors`: `BuildError`, the one error type of every stage
 - `sources`: where the model sources are, what an FMU is built from, its GUID
 - `schema`: ``model.toml`` read and checked into a `Model` of scalar variables
-- `header`: the generated ``variables.h``
+- `header`: the generated ``variables.h`` (and the FMI 3.0 twin's ``variables3.h``)
 - `model_xml`: the generated ``modelDescription.xml``
+- `model_xml3`: the FMI 3.0 twin's ``modelDescription.xml`` (arrays, ``time``) and instantiation token
 - `documentation`: ``documentation/index.html`` from ``doc.md`` and the variables
 - `compile`: gcc against fmpy's FMI headers (release and sanitizer flags), and the
   MinGW-w64 cross compile for ``binaries/win64`` where that compiler is installed

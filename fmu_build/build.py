@@ -13,7 +13,11 @@ it the build says so and the FMU carries linux64 alone.  Any compiler warning, a
 problem that ``fmpy.validate_fmu`` reports, or a DLL that exports anything but the FMI
 2.0 functions or needs a DLL Windows does not ship, stops the build.
 
-    python build_fmus.py [--sanitize] [--win64 auto|on|off] [--out DIR] [MODEL ...]
+    python build_fmus.py [--sanitize] [--win64 auto|on|off] [--out DIR] [--fmi-version 2|3|both] [MODEL ...]
+
+``--fmi-version 3`` (or ``both``) builds the FMI 3.0 twins on ``fmu_src/common/fmi3_wrapper.c``
+into ``<out>/fmi3/<Model>.fmu`` (binaries/x86_64-linux only), beside the FMI 2.0 FMUs, whose
+paths do not change (docs/interop.md, "FMI 3.0 twins").
 
 ``--model-dir DIR`` builds a user's models instead (`robofish new-fmu NAME` writes one):
 ``DIR`` itself when it holds a ``model.toml``, else each subfolder that does, with the same

@@ -1,5 +1,6 @@
-"""gcc: ``fmu_src/common/fmi2_wrapper.c`` and the model's C files (``model.c``, the FMI glue,
-and any others in its folder, e.g. ncpg's ``ncpg_core.c``) into one shared library.
+"""gcc: ``fmu_src/common/fmi2_wrapper.c`` (``fmi3_wrapper.c`` for the FMI 3.0 twin) and the
+model's C files (``model.c``, the FMI glue, and any others in its folder, e.g. ncpg's
+``ncpg_core.c``) into one shared library.
 
 Compiled against the FMI 2.0 headers that the installed fmpy ships.  Any warning is an
 error (``-Werror``, and anything gcc prints on stderr stops the build).  The sanitizer
