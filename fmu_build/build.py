@@ -16,7 +16,7 @@ problem that ``fmpy.validate_fmu`` reports, or a DLL that exports anything but t
     python build_fmus.py [--sanitize] [--win64 auto|on|off] [--out DIR] [--fmi-version 2|3|both] [MODEL ...]
 
 ``--fmi-version 3`` (or ``both``) builds the FMI 3.0 twins on ``fmu_src/common/fmi3_wrapper.c``
-into ``<out>/fmi3/<Model>.fmu`` (binaries/x86_64-linux only), beside the FMI 2.0 FMUs, whose
+into ``<out>/fmi3/<Model>.fmu`` (binaries/x86_64-linux, and x86_64-windows as for win64), beside the FMI 2.0 FMUs, whose
 paths do not change (docs/interop.md, "FMI 3.0 twins").
 
 ``--model-dir DIR`` builds a user's models instead (`robofish new-fmu NAME` writes one):
@@ -67,11 +67,11 @@ def build_model(folder: Path, out_dir: Path, sanitize: bool = False, validate: b
     The linux64 binary is compiled the same way either way.  The archive is written
     beside the target as ``<Model>.fmu.part`` and only replaces the previous FMU once it
     has been validated.  ``fmi_version`` 3: the FMI 3.0 twin on ``fmi3_wrapper.c``
-    (binaries/x86_64-linux only: no win64 binary yet)."""
+    (binaries/x86_64-linux, and binaries/x86_64-windows for ``win64``)."""
     model = load_model(folder)
-    if fmi_version == 3:
-        return _build_fmi3(model, out_dir, sanitize, validate)
     win64 = win64_wanted(sanitize) if win64 is None else (win64 and not sanitize)
+    if fmi_version == 3:
+        return _build_fmi3(model, out_dir, sanitize, validate, win64)
     out_dir.mkdir(parents=True, exist_ok=True)
     fmu = out_dir / f"{model.name}.fmu"
     with tempfile.TemporaryDirectory(prefix=f"build_{model.name}_") as tmp:
@@ -94,7 +94,7 @@ def build_model(folder: Path, out_dir: Path, sanitize: bool = False, validate: b
     return fmu
 
 
-def _build_fmi3(model, out_dir: Path, sanitize: bool, validate: bool) -> Path:
+def _build_fmi3(model, out_dir: Path, sanitize: bool, validate: bool, win64: bool) -> Path:
     """The FMI 3.0 twin of ``model`` into ``out_dir/<Model>.fmu`` (see `build_model`)."""
     model = dataclasses.replace(model, guid=instantiation_token(model.guid))
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -106,9 +106,15 @@ def _build_fmi3(model, out_dir: Path, sanitize: bool, validate: bool) -> Path:
         (gen / "variables3.h").write_text(fmi3_variables_header(model))
         lib = Path(tmp) / f"{model.name}.so"
         compile_model(model, gen, lib, sanitize, fmi_version=3)
+        libs = {"linux64": lib}
+        if win64:
+            dll = Path(tmp) / f"{model.name}.dll"
+            compile_win64(model, gen, dll, fmi_version=3)
+            check_win64_binary(dll, model.name, fmi_version=3)
+            libs["win64"] = dll
         sources = archive_sources(model.folder, gen / "variables.h", gen / "variables3.h")
         part = fmu.with_suffix(".fmu.part")
-        pack(part, model, model_description3(model, model.guid, source_date(model.folder)), {"linux64": lib},
+        pack(part, model, model_description3(model, model.guid, source_date(model.folder)), libs,
              sources, documentation(model, fmi_version=3), platform_folders=PLATFORM_TUPLES)
         _validate_into_place(part, fmu, model.name, validate)
     return fmu

@@ -83,9 +83,10 @@ def compile_command(model: Model, gen_dir: Path, out_lib: Path, sanitize: bool, 
             *map(str, _sources(model, fmi_version)), "-o", str(out_lib), "-lm"]
 
 
-def win64_compile_command(model: Model, gen_dir: Path, out_dll: Path, cc: str = CROSS_CC) -> list[str]:
+def win64_compile_command(model: Model, gen_dir: Path, out_dll: Path, cc: str = CROSS_CC,
+                          fmi_version: int = 2) -> list[str]:
     return [cc, *WIN64_CFLAGS, *WIN64_LDFLAGS, *_includes(model, gen_dir),
-            *map(str, _sources(model)), "-o", str(out_dll), "-lm"]
+            *map(str, _sources(model, fmi_version)), "-o", str(out_dll), "-lm"]
 
 
 def cross_compiler() -> str | None:
@@ -135,9 +136,10 @@ def compile_model(model: Model, gen_dir: Path, out_lib: Path, sanitize: bool, fm
     _run(compile_command(model, gen_dir, out_lib, sanitize, fmi_version), "gcc", model)
 
 
-def compile_win64(model: Model, gen_dir: Path, out_dll: Path) -> None:
-    """Cross-compile ``model`` into the Windows DLL ``out_dll`` (see the module doc)."""
+def compile_win64(model: Model, gen_dir: Path, out_dll: Path, fmi_version: int = 2) -> None:
+    """Cross-compile ``model`` on the wrapper of ``fmi_version`` into the Windows DLL
+    ``out_dll`` (see the module doc)."""
     cc = cross_compiler()
     if cc is None:
         raise BuildError(f"{CROSS_CC} not found on PATH")
-    _run(win64_compile_command(model, gen_dir, out_dll, cc), CROSS_CC, model)
+    _run(win64_compile_command(model, gen_dir, out_dll, cc, fmi_version), CROSS_CC, model)

@@ -7,8 +7,18 @@
  *
  * IN_VR: a Float64 input array of IN_N elements whose declared max is IN_MAX; OUT_VR: a
  * Float64 output array of OUT_N elements; OTHER_SO: another model's FMI 3.0 binary.
- * Prints "ok: ..." per check and "PASS" at the end (exit 0), or "FAIL: ..." (exit 1). */
+ * Prints "ok: ..." per check and "PASS" at the end (exit 0), or "FAIL: ..." (exit 1).
+ * Also cross-compiles with MinGW-w64 (LoadLibrary for dlopen) to run the win64 DLLs under wine. */
+#ifdef _WIN32
+#include <windows.h>
+#define RTLD_NOW 0
+#define RTLD_LOCAL 0
+#define dlopen(path, flags) ((void *)LoadLibraryA(path))
+#define dlsym(handle, name) ((void *)GetProcAddress((HMODULE)(handle), (name)))
+static const char *dlerror(void) { return "LoadLibraryA failed"; }
+#else
 #include <dlfcn.h>
+#endif
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
