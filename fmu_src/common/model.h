@@ -21,7 +21,7 @@
 #include "model_state.h"
 
 /* The functions the wrapper and a model share are the only external symbols of an FMU
- * besides the fmi2 functions.  Their names carry the model identifier (fmu_log is
+ * besides the fmi2 (or fmi3) functions.  Their names carry the model identifier (fmu_log is
  * Pike_fmu_log in the pike, NCPG_fmu_log in the N-CPG, ...), so that the sources/ of
  * several FMUs compile into one program (each with its FMI2_FUNCTION_PREFIX) without a
  * clash, and a binary built without -fvisibility=hidden never binds another FMU's
