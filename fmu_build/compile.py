@@ -1,5 +1,6 @@
-"""gcc: ``fmu_src/common/fmi2_wrapper.c`` and the model's C files (``model.c``, the FMI glue,
-and any others in its folder, e.g. ncpg's ``ncpg_core.c``) into one shared library.
+"""gcc: ``fmu_src/common/fmi2_wrapper.c`` (``fmi3_wrapper.c`` for the FMI 3.0 twin) and the
+model's C files (``model.c``, the FMI glue, and any others in its folder, e.g. ncpg's
+``ncpg_core.c``) into one shared library.
 
 Compiled against the FMI 2.0 headers that the installed fmpy ships.  Any warning is an
 error (``-Werror``, and anything gcc prints on stderr stops the build).  The sanitizer
@@ -64,22 +65,28 @@ def compile_flags(sanitize: bool) -> list[str]:
     return [f for f in CFLAGS if f != "-O2"] + SANITIZE_FLAGS + ["-O1"]
 
 
-def _sources(model: Model) -> list[Path]:
-    return [COMMON / "fmi2_wrapper.c", *sorted(model.folder.glob("*.c"))]
+def wrapper(fmi_version: int) -> Path:
+    """The shared wrapper of FMI version 2 or 3 (``fmu_src/common/fmi<N>_wrapper.c``)."""
+    return COMMON / f"fmi{fmi_version}_wrapper.c"
+
+
+def _sources(model: Model, fmi_version: int = 2) -> list[Path]:
+    return [wrapper(fmi_version), *sorted(model.folder.glob("*.c"))]
 
 
 def _includes(model: Model, gen_dir: Path) -> list[str]:
     return [f"-I{gen_dir}", f"-I{COMMON}", f"-I{model.folder}", f"-I{fmpy_include_dir()}"]
 
 
-def compile_command(model: Model, gen_dir: Path, out_lib: Path, sanitize: bool) -> list[str]:
+def compile_command(model: Model, gen_dir: Path, out_lib: Path, sanitize: bool, fmi_version: int = 2) -> list[str]:
     return ["gcc", *compile_flags(sanitize), "-shared", *_includes(model, gen_dir),
-            *map(str, _sources(model)), "-o", str(out_lib), "-lm"]
+            *map(str, _sources(model, fmi_version)), "-o", str(out_lib), "-lm"]
 
 
-def win64_compile_command(model: Model, gen_dir: Path, out_dll: Path, cc: str = CROSS_CC) -> list[str]:
+def win64_compile_command(model: Model, gen_dir: Path, out_dll: Path, cc: str = CROSS_CC,
+                          fmi_version: int = 2) -> list[str]:
     return [cc, *WIN64_CFLAGS, *WIN64_LDFLAGS, *_includes(model, gen_dir),
-            *map(str, _sources(model)), "-o", str(out_dll), "-lm"]
+            *map(str, _sources(model, fmi_version)), "-o", str(out_dll), "-lm"]
 
 
 def cross_compiler() -> str | None:
@@ -123,14 +130,16 @@ def _run(cmd: list[str], what: str, model: Model) -> None:
                          f"command: {' '.join(cmd)}")
 
 
-def compile_model(model: Model, gen_dir: Path, out_lib: Path, sanitize: bool) -> None:
-    """Compile ``model`` (its generated ``variables.h`` in ``gen_dir``) into ``out_lib``."""
-    _run(compile_command(model, gen_dir, out_lib, sanitize), "gcc", model)
+def compile_model(model: Model, gen_dir: Path, out_lib: Path, sanitize: bool, fmi_version: int = 2) -> None:
+    """Compile ``model`` (its generated ``variables.h``, and ``variables3.h`` for FMI 3.0,
+    in ``gen_dir``) on the wrapper of ``fmi_version`` into ``out_lib``."""
+    _run(compile_command(model, gen_dir, out_lib, sanitize, fmi_version), "gcc", model)
 
 
-def compile_win64(model: Model, gen_dir: Path, out_dll: Path) -> None:
-    """Cross-compile ``model`` into the Windows DLL ``out_dll`` (see the module doc)."""
+def compile_win64(model: Model, gen_dir: Path, out_dll: Path, fmi_version: int = 2) -> None:
+    """Cross-compile ``model`` on the wrapper of ``fmi_version`` into the Windows DLL
+    ``out_dll`` (see the module doc)."""
     cc = cross_compiler()
     if cc is None:
         raise BuildError(f"{CROSS_CC} not found on PATH")
-    _run(win64_compile_command(model, gen_dir, out_dll, cc), CROSS_CC, model)
+    _run(win64_compile_command(model, gen_dir, out_dll, cc, fmi_version), CROSS_CC, model)
