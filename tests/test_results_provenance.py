@@ -42,6 +42,20 @@ def test_the_fingerprint_follows_contents_not_times(tree):
     assert source_fingerprint(tree) != before, "a changed model must change the fingerprint"
 
 
+def test_the_fmi3_twins_and_the_scaffold_build_no_result(tree):
+    """The results run the FMI 2.0 FMUs: the FMI 3.0 wrapper, its model description and the
+    new-fmu template do not move the fingerprint; the FMI 2.0 wrapper and the kernel do."""
+    before = source_fingerprint(tree)
+    for name in ("fmu_src/common/fmi3_wrapper.c", "fmu_build/model_xml3.py", "fmu_build/scaffold.py",
+                 "fmu_build/template/model.c"):
+        (tree / name).write_text((tree / name).read_text() + "\n/* changed */\n")
+    assert source_fingerprint(tree) == before
+    for name in ("fmu_src/common/fmi2_wrapper.c", "robofish_cosim/cosim/native/stepping_kernel.c"):
+        (tree / name).write_text((tree / name).read_text() + "\n/* changed */\n")
+        assert source_fingerprint(tree) != before, name
+        before = source_fingerprint(tree)
+
+
 def test_trained_agents_are_results_not_sources(tree):
     before = source_fingerprint(tree)
     (tree / "agents" / "trained" / "seed0" / "agent.pt").write_bytes(b"another agent")

@@ -18,10 +18,14 @@ from pathlib import Path
 from ...paths import ROOT
 
 #: What an optimum depends on, relative to the source checkout: folders (every file in
-#: them, recursively) and single files.  Trained agents are results, not sources.
+#: them, recursively) and single files.
 FINGERPRINT_SOURCES = ("fmu_src", "fmu_build", "agents", "robofish_cosim/cosim", "robofish_cosim/scenario",
                        "robofish_cosim/envs", "robofish_cosim/task", "robofish_cosim/experiments/optimisation")
-FINGERPRINT_EXCLUDED = ("agents/trained",)
+#: What inside them it does not: trained agents are results; the FMI 3.0 twins' wrapper
+#: and model description (the results run the FMI 2.0 FMUs) and the new-fmu scaffold
+#: build nothing a result is computed with.
+FINGERPRINT_EXCLUDED = ("agents/trained", "fmu_src/common/fmi3_wrapper.c", "fmu_build/model_xml3.py",
+                        "fmu_build/scaffold.py", "fmu_build/template")
 FINGERPRINT_LENGTH = 16
 
 
