@@ -37,8 +37,8 @@ from fmpy import calloc, free
 
 from .fmu_archive import extract_fmu
 from .fmu_errors import FMI2_DISCARD, FMI2_STATUS, FMUError, StepDiscarded
-from .fmu_log import _Log, _logger_callbacks, claim_logger
-from .fmu_resources import _Resources
+from .fmu_log import FMULog, logger_callbacks, claim_logger
+from .fmu_resources import FMUResources
 from .model_description import read_fmu
 from .raw_calls import RawCalls
 from .variables import Variable, coerce
@@ -94,7 +94,7 @@ class FMU:
         self.unzip_dir = str(unzip_dir) if unzip_dir else tempfile.mkdtemp()
         # from here on everything outside Python is in `res`, freed by close() or, for an
         # FMU nobody closes, by this finalizer (at garbage collection or interpreter exit)
-        self._res = res = _Resources(self.unzip_dir, self._own_unzip)
+        self._res = res = FMUResources(self.unzip_dir, self._own_unzip)
         self._finalizer = weakref.finalize(self, res.release)
         try:
             self._open(md, res)
@@ -104,7 +104,7 @@ class FMU:
         self.time = 0.0
         self.initialized = False
 
-    def _open(self, md, res: _Resources) -> None:
+    def _open(self, md, res: FMUResources) -> None:
         if self._own_unzip:
             try:
                 # what an instance needs: its binary and resources (and the description)
@@ -123,7 +123,7 @@ class FMU:
             "canGetAndSetFMUstate", "canSerializeFMUstate", "canHandleVariableCommunicationStepSize",
             "canInterpolateInputs")}
         self._last_h: float | None = None
-        log = _Log()
+        log = FMULog()
         self.messages = log.messages
         cwd = os.getcwd()
         try:
@@ -137,7 +137,7 @@ class FMU:
             if os.getcwd() != cwd:  # fmpy leaves the working directory in binaries/ when loading fails
                 os.chdir(cwd)
         res.log = log  # `_ROUTES` holds it weakly: it lives as long as the instance
-        res.callbacks = cb = _logger_callbacks(log)
+        res.callbacks = cb = logger_callbacks(log)
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         cb.stepFinished = fmi2StepFinishedTYPE()

@@ -13,7 +13,7 @@ from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from .fmu_errors import FMI2_STATUS
 
 
-class _Log:
+class FMULog:
     """The FMU's logger callback: keeps the messages (no reference to the FMU object,
     so that an FMU nobody closes can still be collected)."""
 
@@ -32,7 +32,7 @@ class _Log:
 # that follow it; the importer's logger formats them.  A ctypes callback cannot read C
 # varargs, so the message goes through fmpy's native proxy (fmpy.logging.addLoggerProxy),
 # which formats it with vsnprintf and calls one Python logger per process: `_route`,
-# which hands it to the `_Log` of the instance it came from (its componentEnvironment,
+# which hands it to the `FMULog` of the instance it came from (its componentEnvironment,
 # a key of `_ROUTES`).  fmpy's own simulate_fmu points that proxy at its logger; every
 # FMU object and Master.step point it back (`claim_logger`).
 try:
@@ -40,7 +40,7 @@ try:
 except Exception:  # noqa: BLE001 - fmpy without its native logging library: messages unformatted
     _add_logger_proxy = None
 
-_ROUTES: "weakref.WeakValueDictionary[int, _Log]" = weakref.WeakValueDictionary()
+_ROUTES: "weakref.WeakValueDictionary[int, FMULog]" = weakref.WeakValueDictionary()
 _ROUTE_KEYS = itertools.count(1)
 
 
@@ -61,7 +61,7 @@ def claim_logger() -> None:
         _add_logger_proxy(ctypes.byref(probe))
 
 
-def _logger_callbacks(log: "_Log") -> fmi2CallbackFunctions:
+def logger_callbacks(log: "FMULog") -> fmi2CallbackFunctions:
     """Callbacks whose logger reaches `log` with each message formatted."""
     cb = fmi2CallbackFunctions()
     if _add_logger_proxy is None:

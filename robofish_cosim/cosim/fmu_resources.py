@@ -1,4 +1,4 @@
-"""What an FMU object holds outside Python, and freeing it once (`_Resources`)."""
+"""What an FMU object holds outside Python, and freeing it once (`FMUResources`)."""
 from __future__ import annotations
 
 import ctypes
@@ -8,7 +8,7 @@ import shutil
 from fmpy.fmi2 import FMU2Slave
 
 
-class _Resources:
+class FMUResources:
     """What an FMU object holds outside Python: the loaded library and instance, the FMU
     states handed out and not freed yet, the extracted folder.  `release` frees all of
     it once (FMU.close, or the FMU's finalizer at garbage collection or interpreter exit)."""
@@ -19,7 +19,7 @@ class _Resources:
         self.own_unzip = own_unzip
         self.slave: FMU2Slave | None = None
         self.callbacks = None       # kept alive while the instance lives (C holds pointers to it)
-        self.log = None             # the instance's _Log, which _ROUTES holds weakly
+        self.log = None             # the instance's FMULog, which _ROUTES holds weakly
         self.instantiated = False
         self.states: dict[int, ctypes.c_void_p] = {}
 

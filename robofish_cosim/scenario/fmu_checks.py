@@ -54,7 +54,7 @@ class FMUModel:
     @classmethod
     def load(cls, ctx: Checker, key: str, path: Path, given: Any, model: str | None = None) -> "FMUModel":
         """The FMU file at `path` (`given` as it was written under `key`), checked: a loadable
-        FMI 2.0 co-simulation FMU (fmu.read_fmu), of `model` (modelName or modelIdentifier)
+        FMI 2.0 co-simulation FMU (cosim/model_description.py, read_fmu), of `model` (modelName or modelIdentifier)
         if one is named, with the variables the system relies on for the project's models."""
         try:
             st = path.stat()
