@@ -4,12 +4,20 @@
 A broken FMU file (not a zip, truncated, damaged, beyond the archive's budget, no valid
 modelDescription.xml, not FMI 2.0 co-simulation, no binary for this platform) raises
 FMUError naming the file and what is wrong.
+
+A file that passed is not read again in this process while it stays the same version
+(`file_version`: the same inode, size, modification and change times): a run reads each of
+its FMUs three times (the scenario's checks, the FMU object, the body's geometry), a test
+session or a process building several systems many more.  The cached description is shared:
+read it, never change it.
 """
 from __future__ import annotations
 
+import os
 import zipfile
 import zlib
 from pathlib import Path
+from typing import Any
 
 import fmpy
 from fmpy import read_model_description, sharedLibraryExtension, supported_platforms
@@ -44,20 +52,64 @@ def _zip_problem(path: Path, test_members: bool) -> str | None:
     return None
 
 
+#: the file versions read in this process: version -> (model description, every member's CRC checked)
+_READ: dict[tuple, tuple[Any, bool]] = {}
+_READ_LIMIT = 64  # file versions kept (a process seldom sees more than a few FMU files)
+
+
+def file_version(path: Path) -> tuple:
+    """What identifies the content of the file `path` without reading it: its real path,
+    inode, size, modification and change times (a rebuilt or copied-over FMU differs in
+    at least one).  OSError if it cannot be stat'ed."""
+    st = os.stat(path)
+    return (os.path.realpath(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+
+
+def _same_version(path: Path, version: tuple) -> bool:
+    try:
+        return file_version(path) == version
+    except OSError:
+        return False
+
+
+def forget_read_fmus() -> None:
+    """Drop this process's cached model descriptions (the next `read_fmu` reads the files)."""
+    _READ.clear()
+
+
 def read_fmu(path: str | Path, test_members: bool = True):
     """The model description (fmpy's `read_model_description`) of the FMI 2.0
     co-simulation FMU file `path`, checked first: a readable zip archive (every member's
     CRC too, unless `test_members` is false), a valid modelDescription.xml,
     co-simulation, a binary for this platform.  Anything else raises FMUError naming the
-    file and what is wrong; a missing file FileNotFoundError."""
+    file and what is wrong; a missing file FileNotFoundError.  Read once per file version
+    and process (module docstring): the description returned is shared, not to be changed."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"FMU not found: {path} (build it with `robofish build`)")
     if not path.is_file():
         raise FMUError(f"{path}: not an FMU file (a directory)")
+    try:
+        version = file_version(path)
+    except OSError:
+        version = None  # (read below, which says what is wrong)
+    cached = _READ.get(version) if version is not None else None
+    if cached is not None and (cached[1] or not test_members):
+        return cached[0]
     problem = _zip_problem(path, test_members)
     if problem:
         raise FMUError(f"{path}: {problem}")
+    md = cached[0] if cached is not None else _checked_description(path)
+    if version is not None and _same_version(path, version):  # (not replaced while it was read)
+        if len(_READ) >= _READ_LIMIT:
+            _READ.clear()
+        _READ[version] = (md, test_members)
+    return md
+
+
+def _checked_description(path: Path):
+    """`read_fmu`'s reading and checks of modelDescription.xml and the binary, the archive's
+    own checks done."""
     try:
         md = read_model_description(str(path))
     except KeyError:
