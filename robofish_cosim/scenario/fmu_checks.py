@@ -47,6 +47,12 @@ class FMUModel:
         self.md = md
         self.variables = {v.name: v for v in md.modelVariables}
         self.constraints = declared_constraints(path)
+        #: array name -> its elements' count ("theta" -> 4 for theta[1] .. theta[4])
+        self.array_sizes: dict[str, int] = {}
+        for name in self.variables:
+            if "[" in name:
+                base = name.split("[", 1)[0]
+                self.array_sizes[base] = self.array_sizes.get(base, 0) + 1
 
     def var(self, name: str):
         return self.variables[name]
@@ -135,7 +141,7 @@ def check_constraints(ctx: Checker, which: str, params: Mapping[str, Any], model
     variables = model.variables
     for c in model.constraints:
         names = [f for f in c.left + c.right if isinstance(f, str)]
-        size = max((sum(1 for v in variables if v.startswith(f"{n}[")) for n in names), default=0)
+        size = max((model.array_sizes.get(n, 0) for n in names), default=0)
         for k in range(1, size + 1) if size else (None,):
             def name_of(n: str) -> str:
                 return f"{n}[{k}]" if k is not None and n not in variables else n
