@@ -96,7 +96,7 @@ def _run(args) -> int:
     with _live_view(args) as live:
         _swim_verb(args, lambda sc, on_period: run_scenario(
             sc, args.out or f"out/{Path(args.scenario).stem}", args.duration, trace=not args.no_trace,
-            on_period=on_period, live=live))
+            plots=not args.no_plots, on_period=on_period, live=live))
     return 0
 
 
@@ -133,6 +133,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--out", default=None, help="output folder (default: out/<scenario>)")
     p.add_argument("--duration", type=float, default=None, help="simulated time (s), overrides the file")
     p.add_argument("--no-trace", action="store_true", help="do not write trace.mcap")
+    p.add_argument("--no-plots", action="store_true", help="do not draw trajectory.png and signals.png (most of a "
+                                                          "short run's time; `robofish trace plot` draws them later "
+                                                          "from the trace)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _live_arguments(p)
     p.set_defaults(func=_run)

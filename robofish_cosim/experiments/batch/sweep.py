@@ -80,7 +80,8 @@ def run_point(job: PointJob) -> dict:
     system = worker_resource(key, build)
     out = Path(job.run_dir) if job.run_dir else worker_resource("scratch", ScratchFolder).path
     try:
-        res = run_scenario(sc, out, trace=job.run_dir is not None, plots=False, system=system)
+        res = run_scenario(sc, out, trace=job.run_dir is not None, plots=False, system=system,
+                           summary_file=job.run_dir is not None)  # (a kept run folder has its summary.json)
     except BaseException:
         drop_worker_resource(key)  # an FMU that failed a step is not reused
         raise
@@ -92,15 +93,27 @@ def run_point(job: PointJob) -> dict:
 class ScratchFolder:
     """A worker's folder for the runs of points whose run folder is not kept (the record
     holds their summary): in memory (/dev/shm) where there is one, so that the run's
-    atomic writes cost no disk syncs; removed by close()."""
+    atomic writes cost no disk syncs; held as the output folder of all of them (locked,
+    its space reserve taken, once: a run in a folder this process holds skips that, and
+    what the point before left is overwritten, not kept in previous/); removed by close()."""
 
     def __init__(self):
+        from ..single_run.run import RUN_OUTPUTS
         shm = Path("/dev/shm")
         where = shm if shm.is_dir() and os.access(shm, os.W_OK) else None
         self.path = Path(tempfile.mkdtemp(prefix="robofish-points-", dir=where))
+        self._held = OutputFolder(self.path, RUN_OUTPUTS)
+        try:
+            self._held.__enter__()
+        except BaseException:
+            shutil.rmtree(self.path, ignore_errors=True)
+            raise
 
     def close(self) -> None:
-        shutil.rmtree(self.path, ignore_errors=True)
+        try:
+            self._held.__exit__(None, None, None)
+        finally:
+            shutil.rmtree(self.path, ignore_errors=True)
 
 
 def run_points(jobs: list[PointJob]) -> list[dict]:

@@ -91,7 +91,7 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path, duration:
                  trace: bool = True, plots: bool = True, controller=None, metadata: dict | None = None,
                  finish: Callable[[Path], list[Path]] | None = None, outputs: Iterable[str] = (),
                  on_period: Callable[[float], None] | None = None, system: PikeSystem | None = None,
-                 live: LiveView | None = None) -> RunResult:
+                 live: LiveView | None = None, summary_file: bool = True) -> RunResult:
     """Run `scenario` (or a scenario file) into `out_dir`; see the module docstring.
     `controller`: use this controller object instead of the one the scenario names;
     `metadata`: more trace metadata records (name -> dict); `finish(out_dir)`: after a
@@ -101,7 +101,9 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path, duration:
     `system`: a PikeSystem built with this scenario's `system_arguments()` to reuse (a worker
     running many points, experiments/execution/executor.py): reset to the scenario's parameters and
     start command, its hooks and FMU messages cleared, not closed; `live`: serve the trace's
-    channels there (also with trace=False) and pace the swim to its `realtime` (io/live.py).
+    channels there (also with trace=False) and pace the swim to its `realtime` (io/live.py);
+    `summary_file=False`: no summary.json (neither the "running" one nor the last), the summary
+    only returned (a sweep point whose run folder is not kept: its record holds the summary).
     Bad input (duration, scenario, controller, output folder) raises before anything is written."""
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if duration is not None:
@@ -126,8 +128,8 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path, duration:
             if sigint.count:
                 raise KeyboardInterrupt
             with OutputFolder(out, RUN_OUTPUTS + tuple(outputs)):
-                return _Run(sc, out, system, controller, sigint, wall0, live).execute(trace, plots, metadata,
-                                                                                      finish, on_period)
+                return _Run(sc, out, system, controller, sigint, wall0, live, summary_file).execute(
+                    trace, plots, metadata, finish, on_period)
         finally:
             if own:
                 system.close()
@@ -159,17 +161,13 @@ class _Run:
     computed so far, and the outcome."""
 
     def __init__(self, sc: Scenario, out: Path, system: PikeSystem, controller, sigint: SigintGuard, wall0: float,
-                 live: LiveView | None = None):
+                 live: LiveView | None = None, summary_file: bool = True):
         self.sc, self.out, self.system, self.controller, self.sigint, self.wall0, self.live = \
             sc, out, system, controller, sigint, wall0, live
         self.started = _time.strftime("%Y-%m-%dT%H:%M:%S%z")
-        self.summary_file = StagedFile(out / "summary.json")
-        write_json(self.summary_file.path, {
-            "status": "running", "error": None, "pid": os.getpid(), "started": self.started, "scenario": sc.name,
-            "settings": sc.settings(), "files": [], "version": __version__,
-            "note": "written when the run started; the run rewrites this file when it ends.  'running' is true "
-                    "only while a process holds the lock on .robofish.lock in this folder (robofish_cosim.outputs."
-                    "holder); without one, the run was killed"})
+        self.summary_file = StagedFile(out / "summary.json") if summary_file else None
+        if self.summary_file is not None:
+            self._write_running()
         self.warnings = scenario_warnings(sc)
         m = system.master
         self.fmu_warnings = FMUWarnings(m.names, m.fmus)
@@ -180,6 +178,14 @@ class _Run:
         self.chunks_t: list[np.ndarray] = [np.array([0.0])]
         self.chunks_rows: list[np.ndarray] = [m.signals[None, :].copy()]
         self.outcome = _Outcome()
+
+    def _write_running(self) -> None:
+        write_json(self.summary_file.path, {
+            "status": "running", "error": None, "pid": os.getpid(), "started": self.started, "scenario": self.sc.name,
+            "settings": self.sc.settings(), "files": [], "version": __version__,
+            "note": "written when the run started; the run rewrites this file when it ends.  'running' is true "
+                    "only while a process holds the lock on .robofish.lock in this folder (robofish_cosim.outputs."
+                    "holder); without one, the run was killed"})
 
     def execute(self, trace: bool, plots: bool, metadata, finish, on_period) -> RunResult:
         try:
@@ -203,7 +209,8 @@ class _Run:
                 pending.add_note(f"{self.out / 'summary.json'} ({self.outcome.status}) and "
                                  f"{self.writer.current_path} hold what was computed")
             raise pending
-        paths = [self.out / "summary.json"] + [self.out / f for f in summary["files"]]
+        paths = ([self.out / "summary.json"] if self.summary_file is not None else []) + \
+            [self.out / f for f in summary["files"]]
         return RunResult(self.out, self.outcome.status, summary, paths, self.controller)
 
     def log(self, t: float, source: str, action: str, command=None) -> None:
@@ -360,6 +367,8 @@ class _Run:
 
         def stage() -> bool:
             summary.update(status=outcome.status, error=outcome.error)
+            if self.summary_file is None:  # (returned only)
+                return False
             try:
                 self.summary_file.stage(summary_bytes(summary))
                 return True
