@@ -53,7 +53,7 @@ def test_a_worker_holds_its_scratch_folder_for_all_its_points():
         assert holder(scratch.path) == os.getpid()
         for _ in range(2):  # a run in a folder this process holds: nothing moved to previous/
             run_scenario(CALM, scratch.path, duration=0.2, trace=False, plots=False, summary_file=False)
-        assert not (scratch.path / "previous").exists()
+        assert not (scratch.path / "previous").exists() and not (scratch.path / ".robofish.reserve").exists()
     finally:
         scratch.close()
     assert not scratch.path.exists() and holder(scratch.path) is None

@@ -93,9 +93,9 @@ def run_point(job: PointJob) -> dict:
 class ScratchFolder:
     """A worker's folder for the runs of points whose run folder is not kept (the record
     holds their summary): in memory (/dev/shm) where there is one, so that the run's
-    atomic writes cost no disk syncs; held as the output folder of all of them (locked,
-    its space reserve taken, once: a run in a folder this process holds skips that, and
-    what the point before left is overwritten, not kept in previous/); removed by close()."""
+    atomic writes cost no disk syncs; held as the output folder of all of them (locked
+    once: a run in a folder this process holds skips the lock, the space reserve and the
+    move to previous/, which cost a 3 s point about a fifth of its time); removed by close()."""
 
     def __init__(self):
         from ..single_run.run import RUN_OUTPUTS
@@ -105,6 +105,7 @@ class ScratchFolder:
         self._held = OutputFolder(self.path, RUN_OUTPUTS)
         try:
             self._held.__enter__()
+            self._held.release_reserve()  # (its runs write no file: no summary.json, no trace)
         except BaseException:
             shutil.rmtree(self.path, ignore_errors=True)
             raise
