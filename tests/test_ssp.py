@@ -11,7 +11,7 @@ from fmpy.ssp.ssd import read_ssd, read_ssv
 
 from robofish_cosim.cli import main as cli
 from robofish_cosim.paths import fmu_path
-from robofish_cosim.io.ssp import COMPONENTS, SSV_RESOURCE, export_ssp
+from robofish_cosim.io.ssp import SSV_RESOURCE, export_ssp
 from robofish_cosim.cosim.fish import PikeSystem
 from robofish_cosim.task.command import CPGCommand
 from libcosim_run import NS, simulate_and_record
@@ -51,10 +51,10 @@ def test_exported_ssp_validates(ssp):
     # one component-level parameter set each (what libcosim applies), names relative to the component
     for element in ssd.system.elements:
         (binding,) = element.parameterBindings
-        assert binding.source == COMPONENTS[element.name][1]
+        assert binding.source == f"resources/{element.name}.ssv"
         for p in binding.parameterValues[0].parameters:
             assert "." not in p.name.split("[")[0], p.name
-    assert read_ssv(str(ssp), COMPONENTS["ncpg"][1]).parameters
+    assert read_ssv(str(ssp), "resources/ncpg.ssv").parameters
 
 
 def test_ssd_carries_what_libcosim_requires(ssp):

@@ -7,22 +7,24 @@ from .arguments import seed_number
 
 
 def _export_ssp(args) -> int:
-    from ..cosim.fish import DEFAULT_COMM_STEP
     from ..errors import InputError
-    from ..io.ssp import export_ssp
+    from ..io.ssp import PAPER_DESCRIPTION, configuration_ssp_system, export_system_ssp, scenario_ssp_system
     if Path(args.out).is_dir():
         raise InputError(f"{args.out}: expected the name of the .ssp file to write, but it is a folder")
-    kw = {}
+    if args.scenario and args.configuration:
+        raise InputError(f"--configuration {args.configuration} with --scenario {args.scenario}: give the "
+                         "configuration in the scenario (its top-level configuration key)")
     if args.scenario:
         from ..scenario import load_scenario
         sc = load_scenario(args.scenario)
-        from ..cosim.system import PIKE_NCPG
-        if sc.system.names != PIKE_NCPG.names or set(sc.system.connections) != set(PIKE_NCPG.connections):
-            raise InputError(f"{args.scenario}: [system] couples {', '.join(sc.system.names)}: expected the pike "
-                             "and N-CPG system alone (the SSP export writes that system only)")
-        kw = dict(pike_fmu=sc.fmus["pike"], ncpg_fmu=sc.fmus["ncpg"], pike_parameters=sc.parameters["pike"],
-                  ncpg_parameters=sc.parameters["ncpg"], cpg=sc.cpg, duration=sc.duration)
-    print(f"wrote {export_ssp(args.out, **kw)} (default communication step {DEFAULT_COMM_STEP} s)")
+        system, description = scenario_ssp_system(sc), sc.description or f"scenario {sc.name} (robofish-cosim)"
+    else:
+        name = args.configuration or "paper"
+        system = configuration_ssp_system(name)
+        description = PAPER_DESCRIPTION if name == "paper" else f"configuration {name} (robofish-cosim)"
+    out = export_system_ssp(args.out, system, description, announce=True)
+    print(f"wrote {out}: {', '.join(system.components)} at a {system.step:g} s communication step "
+          f"for {system.duration:g} s")
     return 0
 
 
@@ -49,7 +51,13 @@ def add_parsers(sub) -> None:
                         "no-load speed)")
     p.set_defaults(func=_export_firmware)
 
-    p = sub.add_parser("export-ssp", help="write the NCPG + Pike system as an SSP file (fmpy.ssp.simulate_ssp runs it)")
+    p = sub.add_parser("export-ssp", help="write a system (the paper's, a configuration's or a scenario's) as an "
+                                          "SSP 1.0 file (fmpy.ssp and OSP libcosim run it; docs/interop.md)")
     p.add_argument("out", help="the .ssp file to write")
-    p.add_argument("--scenario", default=None, help="take FMUs, parameters and CPG start values from a scenario")
+    p.add_argument("--scenario", default=None, help="the scenario's system: its FMUs, connections, parameters, CPG "
+                                                    "start command, step and duration (its disturbances are not "
+                                                    "exported: said on stderr)")
+    p.add_argument("--configuration", default=None, choices=["paper", "bounded"],
+                   help="a model configuration's system without --scenario (default: paper, the N-CPG and the "
+                        "kinematic pike; bounded: the servos in the loop), 10 s at 10 ms")
     p.set_defaults(func=_export_ssp)
