@@ -165,6 +165,22 @@ def test_the_scenarios_parameters_arrive_in_both_importers(servo_scenario):
     assert not np.array_equal(ours.signal("servo.thermal_load[4]"), default.signal("servo.thermal_load[4]"))
 
 
+def test_a_false_boolean_needs_fmpy_parameter_set(tmp_path):
+    """The bounded configuration's unsteady fin switched off in the scenario: fmpy given
+    its own read_ssv sets the Boolean from the string "false" with `value != 0.0`, i.e.
+    true, and swims the unsteady fin; fmpy_parameter_set hands it a bool and fmpy equals
+    the master.  libcosim reads the SSV's Boolean itself."""
+    sc = parse_scenario({"name": "steady", "duration": T, "parameters": {"pike": {"fin_unsteady": False}}},
+                        str(tmp_path / "steady.toml"), tmp_path)
+    path = export_system_ssp(tmp_path / "steady.ssp", scenario_ssp_system(sc))
+    swim, _ = _master(sc.system_arguments(), connect_initial_values=False)
+    _assert_equal(_fmpy(path), swim, SERVO_SIGNALS)
+    plain = simulate_ssp(str(path), stop_time=T, step_size=H, parameter_set=read_ssv(str(path), SSV_RESOURCE))
+    assert not np.array_equal(plain["pike.x"][:len(swim)], swim.x)
+    got, _ = _libcosim(path, SERVO_SIGNALS)
+    _assert_equal(got, _master(sc.system_arguments(), connect_initial_values=True)[0], SERVO_SIGNALS)
+
+
 def test_the_importers_jacobi_lags_the_scenarios_gauss_seidel_by_one_step_in_the_servo(servo_scenario):
     """The scenario's own run couples Gauss-Seidel (pike, servo, ncpg): the servo accounts
     for the step the pike has just taken.  Both importers step Jacobi, where it sees the
@@ -295,7 +311,23 @@ def test_bad_parameters_are_one_line_naming_them(tmp_path):
         export_ssp(tmp_path / "x.ssp", pike_parameters={"rho": "dense"})
     with pytest.raises(InputError, match=r"parameters\.pike\.x = 1\.0: 'x' of Pike\.fmu is an output"):
         export_ssp(tmp_path / "x.ssp", pike_parameters={"x": 1.0})
-    assert not list(tmp_path.iterdir())
+    (tmp_path / "notes.fmu").write_text("not an FMU")
+    with pytest.raises(InputError, match=r"the FMU of instance 'pike': .*notes\.fmu: not a zip archive"):
+        export_ssp(tmp_path / "x.ssp", pike_fmu=tmp_path / "notes.fmu")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.fmu"]
+
+
+def test_instance_names_fmpy_confuses_are_said(tmp_path, capsys):
+    """fmpy matches parameters to components by prefix: instances t1 and t10 are said on
+    stderr and in the README."""
+    typed = typed_fmu(tmp_path)
+    scenario = tmp_path / "prefix.toml"
+    scenario.write_text(f'name = "prefix"\nduration = 1.0\nconfiguration = "paper"\n'
+                        f'[[system.fmu]]\nname = "t1"\npath = "{typed}"\n[[system.fmu]]\nname = "t10"\npath = "{typed}"\n')
+    assert cli(["export-ssp", str(tmp_path / "prefix.ssp"), "--scenario", str(scenario)]) == 0
+    assert "instance 't1' begins instance 't10'" in capsys.readouterr().err
+    with zipfile.ZipFile(tmp_path / "prefix.ssp") as z:
+        assert "t1 / t10" in z.read(README).decode()
 
 
 def test_configuration_with_a_scenario_is_one_line(tmp_path, capsys):

@@ -82,6 +82,9 @@ def export_system_ssp(out: str | Path, system: SSPSystem, description: str = "",
     if announce:
         for what in system.not_exported:
             print(f"note: not exported: {what}", file=sys.stderr)
+        for a, b in fmpy_prefix_clashes(system):
+            print(f"note: instance '{a}' begins instance '{b}': fmpy's simulate_ssp cannot apply the parameters of "
+                  "such a system (it matches them by prefix); libcosim can", file=sys.stderr)
     with atomic_path(out) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("SystemStructure.ssd", ssd_bytes(system, description))
         z.writestr(system.ssv, ssv_bytes(system.name, system_values(system)))
@@ -113,6 +116,11 @@ def readme_text(system: SSPSystem) -> str:
     if system.undeclared:
         lines += ["Recorded outputs not declared as connectors (fmpy cannot read a String, libcosim refuses an "
                   "Enumeration connector; read them by variable name):", "  " + ", ".join(system.undeclared), ""]
+    prefixed = fmpy_prefix_clashes(system)
+    if prefixed:
+        lines += ["fmpy's simulate_ssp gives a component every parameter whose name starts with the component's "
+                  "name, so it fails on instance names where one begins another: "
+                  + ", ".join(f"{a} / {b}" for a, b in prefixed) + ".", ""]
     lines += ["fmpy:", "  from fmpy.ssp.simulation import simulate_ssp",
               "  from robofish_cosim.io.ssp import fmpy_parameter_set",
               f"  simulate_ssp(PATH, stop_time={system.duration!r}, step_size={system.step!r}, "
@@ -121,6 +129,13 @@ def readme_text(system: SSPSystem) -> str:
               "OSP libcosim:", "  from libcosimpy.CosimExecution import CosimExecution",
               "  CosimExecution.from_ssp_file(PATH).simulate_until(stop_time_in_ns)", ""]
     return "\n".join(lines)
+
+
+def fmpy_prefix_clashes(system: SSPSystem) -> list[tuple[str, str]]:
+    """Pairs of instance names where the first begins the second ("t1", "t10"): fmpy's
+    simulate_ssp hands "t10.x" to t1 as its variable "0.x" and fails."""
+    names = list(system.components)
+    return [(a, b) for a in names for b in names if a != b and b.startswith(a)]
 
 
 def fmpy_parameter_set(path: str | Path):
