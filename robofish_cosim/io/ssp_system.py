@@ -30,11 +30,14 @@ from ..cosim.model_description import read_fmu
 from ..cosim.system import SystemDescription
 from ..errors import InputError
 
-#: FMI type (2.0 and 3.0 names) -> the SSP 1.0 type of its connector and SSV value.
-SSP_TYPES = {"Real": "Real", "Float64": "Real", "Float32": "Real",
+#: FMI type (2.0 and 3.0 names) -> the SSP 1.0 type of its connector and SSV value (SSP's
+#: Integer is 32-bit: FMI 3.0's Int64 and UInt64 have none; nor has a Clock).
+SSP_TYPES = {"Real": "Real", "Float64": "Real", "Float32": "Real", "Binary": "Binary",
              "Integer": "Integer", "Int8": "Integer", "Int16": "Integer", "Int32": "Integer",
              "UInt8": "Integer", "UInt16": "Integer", "UInt32": "Integer",
              "Boolean": "Boolean", "String": "String", "Enumeration": "Enumeration"}
+#: The connector types of SSP 1.0 (ssc:GTypeChoice).
+CONNECTOR_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration", "Binary")
 #: Types every importer tested reads as a connector of its own (module doc).
 RECORDABLE = ("Real", "Integer", "Boolean")
 
@@ -121,7 +124,7 @@ def ssp_system(description: SystemDescription, parameters: Mapping[str, Mapping[
     for comp in system.components.values():
         for key, value in parameters.get(comp.name, {}).items():
             comp.values[key] = _value(comp, key, value, f"{prefix}parameters.{comp.name}.{key}")
-    _declare_connectors(system, description)
+    _declare_connectors(system, description, prefix)
     return system
 
 
@@ -161,7 +164,7 @@ def _value(comp: Component, key: str, value: Any, where: str) -> tuple[str, Any]
     kinds = {"Real": ((int, float), float), "Integer": ((int,), int), "Enumeration": ((int,), int),
              "Boolean": ((bool,), bool), "String": ((str,), str)}
     if v.type not in kinds:
-        raise InputError(f"{where} = {value!r}: '{key}' is of type {v.type}, which an SSP 1.0 parameter set cannot hold")
+        raise InputError(f"{where} = {value!r}: '{key}' is of type {v.type}, for which the export writes no start value")
     accepted, cast = kinds[v.type]
     if isinstance(value, bool) and v.type != "Boolean" or not isinstance(value, accepted):
         raise InputError(f"{where} = {value!r}: expected a {v.type} value ('{key}' of {comp.fmu.name} is a {v.type})")
@@ -169,15 +172,18 @@ def _value(comp: Component, key: str, value: Any, where: str) -> tuple[str, Any]
     return ("Integer" if v.type == "Enumeration" else v.type), cast(value)
 
 
-def _declare_connectors(system: SSPSystem, description: SystemDescription) -> None:
+def _declare_connectors(system: SSPSystem, description: SystemDescription, prefix: str) -> None:
     wanted: dict[str, dict[str, str]] = {n: {} for n in system.components}  # instance -> variable -> kind
     for src, tgt in system.connections:
         for ref, kind in ((src, "output"), (tgt, "input")):
             inst, var = ref.split(".", 1)
             v = system.components[inst].variables.get(var)
             if v is None or v.causality != kind:
-                raise InputError(f"connection {src} -> {tgt}: {ref} is not an {kind} of "
+                raise InputError(f"{prefix}connection {src} -> {tgt}: {ref} is not an {kind} of "
                                  f"{system.components[inst].fmu.name}")
+            if v.type not in CONNECTOR_TYPES:
+                raise InputError(f"{prefix}connection {src} -> {tgt}: {ref} is of FMI type {v.type}, which no SSP 1.0 "
+                                 f"connector holds (expected one of {', '.join(CONNECTOR_TYPES)})")
             wanted[inst][var] = kind
     for _, tgt in system.system_inputs:
         inst, var = tgt.split(".", 1)
