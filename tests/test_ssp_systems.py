@@ -7,6 +7,7 @@ outputs after initialization on (the master's default)."""
 from __future__ import annotations
 
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,8 +23,10 @@ from robofish_cosim.errors import InputError
 from robofish_cosim.io.ssp import (README, SSV_RESOURCE, export_ssp, export_system_ssp, fmpy_parameter_set,
                                    scenario_ssp_system)
 from robofish_cosim.io.ssp_xml import ANNOTATION, RF_NS
-from robofish_cosim.scenario import parse_scenario
+from robofish_cosim.scenario import load_scenario, parse_scenario
 from testfmus import typed_fmu
+
+ROOT = Path(__file__).resolve().parent.parent
 
 H, T = 0.01, 2.0
 NS = 1_000_000_000
@@ -251,7 +254,9 @@ def test_two_instances_of_one_fmu_share_its_file_and_type_their_connectors(tmp_p
     resources/typed.fmu, one SSV each, the connectors typed as the FMU declares them (the
     Enumeration with its items under ssd:Enumerations).  Neither importer runs the
     Enumeration connection (fmpy starts it at 0, no item of the FMU's; libcosim refuses
-    an Enumeration connector); without it fmpy runs the two like the master."""
+    an Enumeration connector); without it fmpy and libcosim run the two like the master
+    (libcosim's time series observe Reals and Integers: t2.r_echo = 2 r_in + i_in shows the
+    Integer connection there)."""
     typed = typed_fmu(tmp_path)
     fmus = [{"name": "t1", "path": str(typed)}, {"name": "t2", "path": str(typed)}]
     conns = [{"from": "t1.count", "to": "t2.i_in"}, {"from": "t1.odd", "to": "t2.b_in"},
@@ -281,6 +286,9 @@ def test_two_instances_of_one_fmu_share_its_file_and_type_their_connectors(tmp_p
     swim, _ = _master(sc.system_arguments(), connect_initial_values=False)
     _assert_equal(res, swim, ("pike.x", "t1.count", "t2.i_echo", "t2.b_echo", "t1.r_sum"))
     assert res["t2.i_echo"][5] != res["t1.i_echo"][5]  # t2 sees t1's count
+    got, _ = _libcosim(path, ("pike.x", "t1.count", "t2.i_echo", "t2.r_echo"))
+    swim, _ = _master(sc.system_arguments(), connect_initial_values=True)
+    _assert_equal(got, swim, ("pike.x", "t1.count", "t2.i_echo", "t2.r_echo"))
 
 
 # --- what is not exported, bad input -------------------------------------------------
@@ -337,3 +345,17 @@ def test_configuration_with_a_scenario_is_one_line(tmp_path, capsys):
     (line,) = [ln for ln in capsys.readouterr().err.splitlines() if ln]
     assert line.startswith("robofish export-ssp: --configuration paper with --scenario") and "configuration key" in line
     assert not (tmp_path / "x.ssp").exists()
+
+
+@pytest.mark.parametrize("scenario", sorted((ROOT / "scenarios").glob("*.toml")), ids=lambda p: p.stem)
+def test_every_shipped_scenario_exports_a_valid_ssp(tmp_path, scenario):
+    """Each scenario of scenarios/ exports, and its SSD and SSVs validate against the SSP
+    1.0 schemas; each of its disturbances, schedule and agent controller is said not exported."""
+    sc = load_scenario(scenario)
+    system = scenario_ssp_system(sc)
+    path = export_system_ssp(tmp_path / "s.ssp", system)
+    ssd = read_ssd(str(path), validate=True)
+    assert [c.name for c in ssd.system.elements] == sc.system.names
+    assert len(ssd.system.connections) == len(sc.system.connections)
+    said = len(sc.disturbance_specs) + bool(sc.schedule) + (sc.controller.type != "fixed")
+    assert len(system.not_exported) == said
