@@ -305,8 +305,8 @@ def test_disturbances_are_said_not_exported(tmp_path, capsys):
         root = etree.fromstring(z.read("SystemStructure.ssd"))
     assert "disturbance[0] (current 'head-on')" in readme and "cpg.schedule" in readme
     (ann,) = root.findall(f"ssd:Annotations/ssc:Annotation[@type='{ANNOTATION}']/rf:Export", XMLNS)
-    assert [e.text.split(":")[0] for e in ann.findall("rf:NotExported", XMLNS)] == ["disturbance[0] (current 'head-on')",
-                                                                                    "cpg.schedule"]
+    assert [e.text.split(":")[0] for e in ann.findall("rf:NotExported", XMLNS)] == [
+        "disturbance[0] (current 'head-on')", "cpg.schedule"]
     (master,) = ann.findall("rf:Master", XMLNS)
     assert (master.get("scheme"), master.get("order"), float(master.get("step"))) == \
         ("gauss-seidel", " ".join(SERVO_ORDER), H)
@@ -331,7 +331,8 @@ def test_instance_names_fmpy_confuses_are_said(tmp_path, capsys):
     typed = typed_fmu(tmp_path)
     scenario = tmp_path / "prefix.toml"
     scenario.write_text(f'name = "prefix"\nduration = 1.0\nconfiguration = "paper"\n'
-                        f'[[system.fmu]]\nname = "t1"\npath = "{typed}"\n[[system.fmu]]\nname = "t10"\npath = "{typed}"\n')
+                        f'[[system.fmu]]\nname = "t1"\npath = "{typed}"\n'
+                        f'[[system.fmu]]\nname = "t10"\npath = "{typed}"\n')
     assert cli(["export-ssp", str(tmp_path / "prefix.ssp"), "--scenario", str(scenario)]) == 0
     assert "instance 't1' begins instance 't10'" in capsys.readouterr().err
     with zipfile.ZipFile(tmp_path / "prefix.ssp") as z:

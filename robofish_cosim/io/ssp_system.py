@@ -103,7 +103,8 @@ def ssp_system(description: SystemDescription, parameters: Mapping[str, Mapping[
     parameters = parameters or {}
     unknown = sorted(set(parameters) - set(description.names))
     if unknown:
-        raise InputError(f"{prefix}parameters for {unknown}: no such instance in the system ({', '.join(description.names)})")
+        raise InputError(f"{prefix}parameters for {unknown}: no such instance in the system "
+                         f"({', '.join(description.names)})")
     system = SSPSystem(name, {}, tuple(description.connections), float(step), float(duration), tuple(system_inputs),
                        not_exported=list(not_exported), scheme=scheme, order=tuple(description.names))
     taken: dict[str, str] = {system.ssv.lower(): system.ssv}
@@ -164,7 +165,8 @@ def _value(comp: Component, key: str, value: Any, where: str) -> tuple[str, Any]
     kinds = {"Real": ((int, float), float), "Integer": ((int,), int), "Enumeration": ((int,), int),
              "Boolean": ((bool,), bool), "String": ((str,), str)}
     if v.type not in kinds:
-        raise InputError(f"{where} = {value!r}: '{key}' is of type {v.type}, for which the export writes no start value")
+        raise InputError(f"{where} = {value!r}: '{key}' is of type {v.type}, for which the export writes no "
+                         "start value")
     accepted, cast = kinds[v.type]
     if isinstance(value, bool) and v.type != "Boolean" or not isinstance(value, accepted):
         raise InputError(f"{where} = {value!r}: expected a {v.type} value ('{key}' of {comp.fmu.name} is a {v.type})")
