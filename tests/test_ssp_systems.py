@@ -237,15 +237,15 @@ def test_a_users_fmu_runs_in_libcosim_like_the_master(typed_scenario):
     """The fish and the servos bit for bit; the user's FMU's integral within 1e-15
     relative: libcosim hands an FMU its step as the difference of two time points
     converted from nanoseconds to seconds (its to_double_duration), a few ulp off 0.01,
-    and the typed FMU integrates with that h itself (the pike and the servo step by their
-    own dt and do not see it).  Its String parameter arrives: the String output carries
+    and the typed FMU integrates with that h itself (r_sum; its r_echo = 2 r_in + i_in,
+    which does not use h, is bit for bit; the pike and the servo step by their own dt and
+    do not see it).  Its String parameter arrives: the String output carries
     the label."""
     sc, path = typed_scenario
     got, strings = _libcosim(path, TYPED_SIGNALS)
     swim, ours = _master(sc.system_arguments(), connect_initial_values=True)
-    _assert_equal(got, swim, ("pike.x", "pike.u", "servo.thermal_load[4]", "typed.count"))
-    for name in ("typed.r_sum", "typed.r_echo"):
-        assert np.allclose(got[name], swim.signal(name), rtol=1e-15, atol=1e-16), name
+    _assert_equal(got, swim, ("pike.x", "pike.u", "servo.thermal_load[4]", "typed.count", "typed.r_echo"))
+    assert np.allclose(got["typed.r_sum"], swim.signal("typed.r_sum"), rtol=1e-15, atol=1e-16)
     assert strings["typed.s_echo"] == ours["typed.s_echo"] == f"fish::{len(swim)}"
 
 
