@@ -64,6 +64,24 @@ def write_run_plots(out_dir: Path, t: np.ndarray, sig: dict[str, np.ndarray], ti
     return paths
 
 
+def write_rows_plots(out_dir: Path, t: np.ndarray, rows: np.ndarray, index, title: str, boundaries: list[float],
+                     marks: PhaseMarks) -> list[Path]:
+    """`write_run_plots` of a run's recorded rows (`index`: "instance.variable" -> column):
+    the pike's own joint angles with the N-CPG's command dashed beside them where the pike
+    has its own, else the command as the joint angle; the servo panel with servos."""
+    from .servo_panel import servo_signals
+    sig = {k: rows[:, index[f"pike.{k}"]] for k in ("x", "y", "com_x", "com_y", "u", "v", "power", "current_x",
+                                                    "current_y")}
+    joints = lambda ref: rows[:, [index[f"{ref}[{i}]"] for i in range(1, 5)]]  # noqa: E731
+    own = "pike.joint_angle[1]" in index
+    sig["theta"] = joints("pike.joint_angle" if own else "ncpg.theta")
+    if own:
+        sig["command"] = joints("ncpg.theta")
+    sig.update(servo_signals(rows, index))  # none without servos
+    return write_run_plots(out_dir, t, sig, title, boundaries,
+                           theta_label="joint angle" if own else "commanded joint angle", marks=marks)
+
+
 def signals_figure(t: np.ndarray, sig: dict[str, np.ndarray], title: str = "", boundaries=(),
                    first_period: float = 1.0, theta_label: str = "joint angle", marks: PhaseMarks = PhaseMarks()):
     """The signals over time, one axis each (see `write_run_plots`), as a matplotlib Figure.  The

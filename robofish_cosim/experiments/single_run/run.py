@@ -333,21 +333,10 @@ class _Run:
             try:
                 with sigint.interruptible(sigint.count + 1):  # one more Ctrl-C skips the plots
                     from ...figures.phase_marks import phase_marks
-                    from ...figures.run_plots import write_run_plots
-                    from ...figures.servo_panel import servo_signals
-                    idx = system.master.signal_index
-                    sig = {k: rows[:, idx[f"pike.{k}"]] for k in ("x", "y", "com_x", "com_y", "u", "v", "power",
-                                                                  "current_x", "current_y")}
-                    joints = lambda ref: rows[:, [idx[f"{ref}[{i}]"] for i in range(1, 5)]]  # noqa: E731
-                    own = "pike.joint_angle[1]" in idx  # the pike's own angles, the command beside them
-                    sig["theta"] = joints("pike.joint_angle" if own else "ncpg.theta")
-                    if own:
-                        sig["command"] = joints("ncpg.theta")
-                    sig.update(servo_signals(rows, idx))  # none without servos
-                    write_run_plots(out, t, sig, sc.name, sc.disturbances.phase_boundaries(sc.duration)
-                                    + [c.time for c in sc.schedule if c.time > 0],
-                                    theta_label="joint angle" if own else "commanded joint angle",
-                                    marks=phase_marks(sc.settings()))
+                    from ...figures.run_plots import write_rows_plots
+                    write_rows_plots(out, t, rows, system.master.signal_index, sc.name,
+                                     sc.disturbances.phase_boundaries(sc.duration)
+                                     + [c.time for c in sc.schedule if c.time > 0], phase_marks(sc.settings()))
             except BaseException as e:  # recorded in the status and raised again at the end
                 outcome.failed("writing the plots", e)
             files += [p for p in (out / "trajectory.png", out / "signals.png") if p.exists()]
