@@ -13,12 +13,25 @@ def pyplot():
     return plt
 
 
-def write_figure(fig, path, dpi: int = 110):
-    """Lay `fig` out, write it to `path` atomically (`outputs.save_figure`) and close it,
+def write_figure(fig, path, dpi: int = 110, tight: bool = True):
+    """Lay `fig` out (`tight`: matplotlib's tight_layout; False: the figure's own margins,
+    `fixed_margins`), write it to `path` atomically (`outputs.save_figure`) and close it,
     also when writing fails.  Returns the path."""
     from ..outputs import save_figure
     try:
-        fig.tight_layout()
+        if tight:
+            fig.tight_layout()
         return save_figure(fig, path, dpi=dpi)
     finally:
         pyplot().close(fig)
+
+
+def fixed_margins(fig, left: float, right: float, bottom: float, top: float, gap: float = 0.0) -> None:
+    """Margins in inches (and `gap`, the space between stacked axes, in inches): a layout
+    decided once for a figure whose labels are known, at none of tight_layout's cost (a
+    third of a run's plotting time)."""
+    w, h = fig.get_size_inches()
+    rows = max(1, len(fig.axes))
+    height = (h - bottom - top - gap * (rows - 1)) / rows
+    fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h,
+                        hspace=gap / height if rows > 1 else 0.0)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import write_figure
+from . import fixed_margins, write_figure
 from .phase_marks import PhaseMarks, draw_phase_marks, phase_marks
 from .servo_panel import SERVO_AXES, SERVO_SIGNALS, draw_servo_axes, has_servos
 
@@ -58,9 +58,12 @@ def write_run_plots(out_dir: Path, t: np.ndarray, sig: dict[str, np.ndarray], ti
     ax.set_ylabel("y (m)")
     ax.set_title(f"{title}: trajectory")
     ax.legend(loc="best", fontsize=8)
-    paths.append(write_figure(fig, out_dir / "trajectory.png", dpi=120))
-    paths.append(write_figure(signals_figure(t, sig, title, boundaries, first_period, theta_label, marks),
-                              out_dir / "signals.png", dpi=120))
+    fixed_margins(fig, left=0.75, right=0.2, bottom=0.55, top=0.35)
+    paths.append(write_figure(fig, out_dir / "trajectory.png", dpi=120, tight=False))
+    fig = signals_figure(t, sig, title, boundaries, first_period, theta_label, marks)
+    titled = any(a.get_title(loc) for a in fig.axes[1:] for loc in ("left", "center", "right"))  # the servo panel's
+    fixed_margins(fig, left=1.0, right=0.15, bottom=0.5, top=0.3 + (0.2 if marks else 0.0), gap=0.3 if titled else 0.12)
+    paths.append(write_figure(fig, out_dir / "signals.png", dpi=120, tight=False))
     return paths
 
 
