@@ -43,11 +43,15 @@ def servo_system(h):
 
 
 def bench_master(h, T, kernel, make=PikeSystem):
+    before = os.environ.get("ROBOFISH_KERNEL")
     os.environ["ROBOFISH_KERNEL"] = kernel
     try:
         fish = make(h)
     finally:
-        del os.environ["ROBOFISH_KERNEL"]
+        if before is None:
+            del os.environ["ROBOFISH_KERNEL"]
+        else:
+            os.environ["ROBOFISH_KERNEL"] = before
     with fish:
         assert fish.master.kernel == kernel, fish.master.kernel_reason
         n = fish.steps_for(T)

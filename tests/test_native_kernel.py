@@ -158,3 +158,50 @@ def test_a_stale_or_missing_library_is_never_run(tmp_path, monkeypatch):
     monkeypatch.setattr(native_kernel, "library_path", lambda: tmp_path / "nowhere.so")
     lib_, why = native_kernel.load_library()
     assert lib_ is None and "no compiled kernel" in why and "robofish build" in why
+
+
+def _fmus_agree_with_the_master(m) -> bool:
+    """Every FMU takes a step from the master's time (each refuses another time)."""
+    return all(p.calls.doStep(p.calls.component, m.time, m.step_size, 1) <= 1 for p in m.plans)
+
+
+def test_a_ctrl_c_between_calls_counts_exactly_the_steps_done(monkeypatch):
+    """The C loop cannot be interrupted; a KeyboardInterrupt raised as a call returns (here:
+    as the third call of rf_step returns) leaves the master at its FMUs' time."""
+    with PikeSystem(comm_step=0.001) as fish:
+        m = fish.master
+        kernel = m.native_kernel
+        real, calls = kernel.lib.rf_step, []
+
+        def step_then_interrupt(*args):
+            status = real(*args)
+            calls.append(status)
+            if len(calls) == 3:
+                raise KeyboardInterrupt
+            return status
+        monkeypatch.setattr(kernel, "lib", type("Lib", (), {"rf_step": staticmethod(step_then_interrupt)})())
+        with pytest.raises(KeyboardInterrupt):
+            m.step(5 * native_kernel.CHUNK)
+        assert m.step_index == 3 * native_kernel.CHUNK
+        assert _fmus_agree_with_the_master(m)
+
+
+def test_a_read_only_record_goes_through_the_python_loop():
+    with PikeSystem(comm_step=0.01) as fish:
+        m = fish.master
+        rec = np.zeros((5, len(m.signals)))
+        rec.setflags(write=False)
+        assert not native_kernel.record_fits(rec, len(m.signals))
+        with pytest.raises(ValueError, match="read-only"):
+            m.step(5, record=rec)
+
+
+@pytest.mark.parametrize("value, expected", [("Python", "$ROBOFISH_KERNEL = 'Python': expected one of auto, "
+                                                        "native, python")])
+def test_a_bad_robofish_kernel_is_one_line(value, expected, tmp_path):
+    import os
+    r = subprocess.run([sys.executable, "-m", "robofish_cosim.cli", "run", str(SCENARIO_DIR / "calm.toml"),
+                        "--duration", "1", "--out", str(tmp_path / "run"), "--quiet"],
+                       env=dict(os.environ, ROBOFISH_KERNEL=value), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2, r.stderr
+    assert expected in r.stderr.strip().splitlines()[-1] and "Traceback" not in r.stderr

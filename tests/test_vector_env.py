@@ -58,7 +58,7 @@ def test_the_batched_env_equals_sync_vector_env_over_single_envs(env_id, kwargs,
 def test_the_fish_swim_in_one_kernel_call_per_stretch(monkeypatch):
     calls = []
     real = batch.step_systems
-    monkeypatch.setattr(batch, "step_systems", lambda k, s: calls.append(len(k)) or real(k, s))
+    monkeypatch.setattr(batch, "step_systems", lambda k, s, f=None: calls.append(len(k)) or real(k, s, f))
     vec = PikeNCPGVectorEnv(4, threads=1)
     vec.reset(seed=0)
     calls.clear()

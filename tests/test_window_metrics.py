@@ -64,6 +64,12 @@ def test_more_than_one_period_is_refused_and_left_to_swim_metrics():
         t, rows = np.concatenate([[t0], swim.t]), np.vstack([before, swim.rows])
         long_window, short_window = metrics_of_windows([(fish, t, rows, 0.0), (fish, t[:101], rows[:101], 0.0)])
         assert long_window["periods_measured"] == 2 and short_window["periods_measured"] == 1
+        # a window's figures are its own, whatever it is measured with: here with one of as many
+        # samples over two periods (every other sample of 2 s)
+        alone = metrics_of_windows([(fish, t[:101], rows[:101], 0.0)])[0]
+        sparse, short_again = metrics_of_windows([(fish, t[::2][:101], rows[::2][:101], 0.0),
+                                                  (fish, t[:101], rows[:101], 0.0)])
+        assert sparse["periods_measured"] == 2 and short_again == alone == short_window
         geometry = BodyGeometry.of_system(fish)
         direct = swim_metrics(swim_inputs(t, rows, fish.master.signal_index, geometry), fish.command.frequency,
                               fish.fish_mass(), geometry.length, 0.0)

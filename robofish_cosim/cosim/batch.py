@@ -9,9 +9,10 @@ bookkeeping (inputs flushed, counters, end of a run) is theirs (`Master.stretch_
 `Master.stretch_end`).  A system with a hook due inside its stretch (a disturbance sets
 the current every step) or without the compiled kernel runs on its own.  With
 `threads` > 1 the batched fish are split into that many shares, each stepped by one C
-call on its own thread: ctypes releases the GIL, and the FMUs hold no global state, so
-instances on different threads do not interfere (FMI 2.0 allows it for distinct
-instances); the results are the same as on one thread.
+call on its own thread: ctypes releases the GIL, and the project's FMUs hold no global
+state, so their instances on different threads do not interfere (`project_fmus_only`:
+a user's FMU may not be written so, FMI 2.0 does not require it); the results are the
+same as on one thread.
 """
 from __future__ import annotations
 
@@ -21,8 +22,10 @@ from typing import Any, Generator, Sequence
 
 import numpy as np
 
-from .fish import PikeSystem, Swim, metrics_of_windows
-from .native_kernel import step_systems
+from .. import paths
+from .fish import PikeSystem, Swim, metrics_of_windows, recorded_swim
+from .hooks import next_stop
+from .native_kernel import CHUNK, RfFailure, step_systems
 
 
 @dataclass(frozen=True)
@@ -53,39 +56,61 @@ def _answer(request):
 
 def _batchable(r: SwimRequest) -> bool:
     m = r.system.master
-    return m.native_kernel is not None and r.steps > 0 and not any(
-        hk.next_step < m.step_index + r.steps for hk in m._hooks)
+    return m.native_kernel is not None and r.steps > 0 and \
+        next_stop(m._hooks, m.step_index, m.step_index + r.steps) == m.step_index + r.steps
 
 
-def _step_in_threads(kernels: list, stretches: list, threads: int) -> list:
+def project_fmus_only(systems: Sequence[PikeSystem]) -> bool:
+    """Whether every FMU of these systems is one this project built (in `paths.fmu_dir()`):
+    those keep no global state, so that their instances may step on different threads;
+    an FMU of a user's may not be written so (FMI 2.0 does not require it)."""
+    home = paths.fmu_dir().resolve()
+    return all(f.path.resolve().is_relative_to(home) for s in systems for f in s.master.fmus)
+
+
+def _step_in_threads(kernels: list, stretches: list, threads: int) -> tuple[list, BaseException | None]:
     """`step_systems` of the stretches split into `threads` shares, each share's C call
-    on its own thread (ctypes releases the GIL; the FMU instances share nothing)."""
+    on its own thread (ctypes releases the GIL).  The calls always run to their end; the
+    failure records are written into arrays allocated before any call, so that they are
+    whole whatever is raised meanwhile.  Returns them (in the stretches' order) and the
+    exception to raise once the masters have counted their steps (a Ctrl-C, or a
+    thread's), or None."""
     threads = max(1, min(threads, len(kernels)))
-    if threads == 1:
-        return step_systems(kernels, stretches)
-    shares = [range(i, len(kernels), threads) for i in range(threads)]
-    results: list = [None] * threads
+    shares = [list(range(i, len(kernels), threads)) for i in range(threads)]
+    records = [(RfFailure * len(share))() for share in shares]
+    raised: list[BaseException | None] = [None] * threads
 
     def work(j: int) -> None:
-        results[j] = step_systems([kernels[i] for i in shares[j]], [stretches[i] for i in shares[j]])
+        try:
+            step_systems([kernels[i] for i in shares[j]], [stretches[i] for i in shares[j]], records[j])
+        except BaseException as e:  # noqa: BLE001 - handed to the caller
+            raised[j] = e
     workers = [threading.Thread(target=work, args=(j,)) for j in range(1, threads)]
-    for w in workers:
-        w.start()
+    interrupt: BaseException | None = None
     try:
-        work(0)
-    finally:
         for w in workers:
-            w.join()
+            w.start()
+        work(0)
+    except BaseException as e:  # a Ctrl-C here: the threads started still run
+        interrupt = e
+    for w in workers:
+        while w.is_alive():
+            try:
+                w.join()
+            except BaseException as e:  # the threads write into the masters' signals and records
+                interrupt = interrupt or e
     failures: list = [None] * len(kernels)
-    for j, share in enumerate(shares):
-        for i, f in zip(share, results[j]):
-            failures[i] = f
-    return failures
+    for share, record in zip(shares, records):
+        for n, i in enumerate(share):
+            failures[i] = record[n]
+    return failures, interrupt or next((e for e in raised if e is not None), None)
 
 
 def run_requests(requests: Sequence[SwimRequest], threads: int = 1) -> list[Swim | None]:
-    """Each request done; the compiled ones (two or more) in one kernel call (one per
-    thread with `threads` > 1)."""
+    """Each request done; the compiled ones (two or more) together, in rounds of at most
+    `CHUNK` steps each, one kernel call per round (one per thread with `threads` > 1).
+    A Ctrl-C or an FMU's failure is raised after the round: every master has then counted
+    the steps its FMUs took (a failed one is cut off as its own `step` leaves it)."""
     together = [i for i, r in enumerate(requests) if _batchable(r)]
     if len(together) < 2:
         together = []
@@ -93,19 +118,34 @@ def run_requests(requests: Sequence[SwimRequest], threads: int = 1) -> list[Swim
     for i, r in enumerate(requests):
         if i not in together:
             out[i] = r.system.run(steps=r.steps, record=r.record)
-    if not together:
-        return out
-    masters = [requests[i].system.master for i in together]
-    rows = [np.empty((requests[i].steps, len(m.signals))) if requests[i].record else None
-            for i, m in zip(together, masters)]
-    k0s = [m.step_index for m in masters]
-    stretches = [m.stretch_begin(requests[i].steps, rec) for i, m, rec in zip(together, masters, rows)]
-    failures = _step_in_threads([m.native_kernel for m in masters], stretches, threads)
-    for i, m, rec, k0, failure in zip(together, masters, rows, k0s, failures):
-        n = m.stretch_end(requests[i].steps, rec, failure)
-        if rec is not None:
-            t = m.start_time + (k0 + 1 + np.arange(n)) * m.step_size
-            out[i] = Swim(t, rec[:n], m.signal_index)
+    masters = {i: requests[i].system.master for i in together}
+    rows = {i: np.empty((requests[i].steps, len(m.signals))) if requests[i].record else None
+            for i, m in masters.items()}
+    k0s = {i: m.step_index for i, m in masters.items()}
+    done = dict.fromkeys(together, 0)
+    active = list(together)
+    while active:
+        chunk = {i: min(CHUNK, requests[i].steps - done[i]) for i in active}
+        part = {i: rows[i][done[i]:done[i] + chunk[i]] if rows[i] is not None else None for i in active}
+        stretches = [masters[i].stretch_begin(chunk[i], part[i]) for i in active]
+        failures, interrupt = _step_in_threads([masters[i].native_kernel for i in active], stretches, threads)
+        errors = []
+        for i, failure in zip(list(active), failures):
+            try:
+                n = masters[i].stretch_end(chunk[i], part[i], failure)
+            except BaseException as e:  # noqa: BLE001 - the others are counted first
+                errors.append(e)
+                n = 0
+            done[i] += n
+            if n < chunk[i] or done[i] == requests[i].steps:
+                active.remove(i)
+        if interrupt is not None:
+            raise interrupt
+        if errors:
+            raise errors[0]
+    for i, m in masters.items():
+        if rows[i] is not None:
+            out[i] = recorded_swim(m, k0s[i], rows[i][:done[i]])
     return out
 
 

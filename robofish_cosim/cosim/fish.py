@@ -39,7 +39,7 @@ from .system import CPG_INPUTS, CURRENT_INPUTS, PIKE_NCPG, SystemDescription
 from ..task.command import CPGCommand, cpg_inputs
 from ..task.metrics import DEFAULT_IMU_DISTANCE, SwimInputs, swim_metrics
 from ..task.paper import JOINTS
-from ..task.window_metrics import window_metrics_dicts
+from ..task.window_metrics import whole_periods, window_metrics_dicts
 
 #: Default communication step (s); docs/accuracy.md says why.
 DEFAULT_COMM_STEP = 0.01
@@ -150,6 +150,12 @@ def swim_inputs(t: np.ndarray, rows: np.ndarray, index: Mapping[str, int], geome
                       tip_x=tip[:, 0], tip_y=tip[:, 1], **per_joint)
 
 
+def recorded_swim(master, k0: int, rows: np.ndarray) -> Swim:
+    """The `Swim` of `rows` recorded after the steps from step k0 on."""
+    t = master.start_time + (k0 + 1 + np.arange(len(rows))) * master.step_size
+    return Swim(t, rows, master.signal_index)
+
+
 def metrics_of_windows(windows: Sequence[tuple["PikeSystem", np.ndarray, np.ndarray, float]]) -> list[dict]:
     """`PikeSystem.window_metrics` of each (system, t, rows, imu_distance): the windows of
     at most one period (a step's measured window) with the same frequency, fish, IMU point
@@ -158,14 +164,15 @@ def metrics_of_windows(windows: Sequence[tuple["PikeSystem", np.ndarray, np.ndar
     from .body import BodyGeometry
     out: list[dict | None] = [None] * len(windows)
     groups: dict[tuple, list[int]] = {}
-    inputs, facts = [], []
+    inputs, facts = [], []  # each window's SwimInputs and (frequency, mass, body length, IMU point)
     for i, (system, t, rows, imu) in enumerate(windows):
         geometry = BodyGeometry.of_system(system)
         inputs.append(swim_inputs(t, rows, system.master.signal_index, geometry))
         facts.append((system.command.frequency, system.fish_mass(), geometry.length, float(imu)))
-        signals = tuple(getattr(inputs[-1], k) is None for k in SwimInputs.__dataclass_fields__)
-        groups.setdefault((facts[-1], len(t), signals), []).append(i)
-    for (fact, _, _), members in groups.items():
+        missing = tuple(getattr(inputs[-1], k) is None for k in SwimInputs.__dataclass_fields__)
+        periods = int(whole_periods(np.asarray(t, float)[None], facts[-1][0])[0])  # one or more: apart
+        groups.setdefault((facts[-1], len(t), missing, min(periods, 2)), []).append(i)
+    for (fact, *_), members in groups.items():
         got = window_metrics_dicts([inputs[i] for i in members], *fact)
         for n, i in enumerate(members):
             out[i] = got[n] if got is not None else swim_metrics(inputs[i], *fact)
@@ -327,9 +334,8 @@ class PikeSystem:
         m = self.master
         rows = np.empty((n, len(m.signals)))
         k0 = m.step_index
-        m.step(n, record=rows)
-        t = m.start_time + (k0 + 1 + np.arange(n)) * m.step_size
-        return Swim(t, rows, m.signal_index)
+        done = m.step(n, record=rows)
+        return recorded_swim(m, k0, rows[:done])  # (fewer rows where an FMU ended the run)
 
     def run_periods(self, periods: float, record: bool = True) -> Swim | None:
         """Advance by `periods` swimming periods of the current frequency."""

@@ -41,7 +41,7 @@ from .fmu_errors import FMI2_DISCARD, FMI2_STATUS, FMUError
 from .fmu_log import claim_logger
 from .hooks import Hook, next_stop, run_due_hooks
 from .initialization import Initialization
-from .native_kernel import choose_kernel
+from .native_kernel import choose_kernel, record_fits
 from .plan import GAUSS_SEIDEL, SCHEMES, Connection, FMUPlan, MasterError, StepFailed, StringTable, stepping_loop
 from .run_end import RunEnd, finish_step
 from .signal_access import SignalAccess
@@ -198,8 +198,8 @@ class Master(Wiring, SignalAccess, Initialization):
         """
         n = self._check_steppable(n, record)
         kernel = self._kernel
-        if record is not None and not (record.flags.c_contiguous and record.dtype == np.float64):
-            kernel = self._python_kernel  # the compiled kernel writes whole C rows of doubles
+        if record is not None and not record_fits(record, len(self.signals)):
+            kernel = self._python_kernel  # the compiled kernel writes whole, writable C rows of doubles
         claim_logger()
         h = self._step_size
         t0 = self._first_time()
@@ -217,7 +217,7 @@ class Master(Wiring, SignalAccess, Initialization):
                 except StepFailed as e:
                     return self._step_failed(e, done, record)
                 except BaseException:  # Ctrl-C inside the loop
-                    self._broken(self._progress[0], "interrupted in the middle of a step")
+                    self._broken(self._progress[0], "interrupted")
                     raise
                 self.step_index += m
                 done += m
@@ -263,24 +263,32 @@ class Master(Wiring, SignalAccess, Initialization):
         masters' (`native_kernel.step_systems`), then `stretch_end`.  No hook may be due
         before the stretch's last step (batch.py checks)."""
         n = self._check_steppable(n, record)
+        if self.native_kernel is None:
+            raise MasterError(f"stepping with others needs the compiled kernel: {self.kernel_reason}")
+        if next_stop(self._hooks, self.step_index, self.step_index + n) < self.step_index + n:
+            raise MasterError("a hook is due inside the stretch: step this master on its own")
         claim_logger()
         if n > 0:
             self._stepped_with = self._step_size
         self._flush_inputs()
+        self.native_kernel.completed.value = 0
         return self.native_kernel.stretch(self.step_index, n, self._first_time(), self._step_size, record,
                                           int(self.no_set_prior))
 
     def stretch_end(self, n: int, record: np.ndarray | None, failure) -> int:
-        """After `stretch_begin`'s stretch ran: count its steps, run the hooks due after
-        it; returns the steps done (as `step`)."""
+        """After `stretch_begin`'s stretch ran (or did not: a Ctrl-C before its call): count
+        the steps the kernel's tally says it did, run the hooks due after it; returns the
+        steps done (as `step`)."""
         try:
             if failure.what:
                 return self._step_failed(self.native_kernel.failed(failure, 0), 0, record)
-            self.step_index += n
-            run_due_hooks(self._hooks, self)
+            done = self.native_kernel.completed.value
+            self.step_index += done
+            if done == n:
+                run_due_hooks(self._hooks, self)
         finally:
             self._sync_time()
-        return n
+        return done
 
     def _ended(self, e: StepFailed, row: np.ndarray | None) -> bool:
         """FMU e.fmu_index returned fmi2Discard from doStep in step e.k of the kernel call:
@@ -357,12 +365,7 @@ class Master(Wiring, SignalAccess, Initialization):
             raise MasterError("the master is closed")
         if not self.initialized:
             raise MasterError("initialize() the master before taking a snapshot")
-        stateless = [f"{n} ({f.path.name})" for n, f in zip(self.names, self.fmus)
-                     if not f.capabilities["canGetAndSetFMUstate"]]
-        if stateless:
-            raise MasterError(f"a snapshot needs every FMU's state, but {', '.join(stateless)} "
-                              f"declare{'s' if len(stateless) == 1 else ''} canGetAndSetFMUstate = false")
-        return Snapshot(self)
+        return Snapshot(self)  # (refused for an FMU that declares canGetAndSetFMUstate = false)
 
     def restore(self, snap: Snapshot) -> None:
         """Roll every FMU and the master back to `snap` (which stays valid)."""

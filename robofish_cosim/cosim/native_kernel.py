@@ -9,7 +9,9 @@ checkout's), or an FMU needs calls it does not make (non-Real inputs or outputs)
 Python loop then runs; `kernel_note` says why once per process and reason.
 
 Python runs only at hooks and every `CHUNK` steps (so that Ctrl-C is seen within a
-fraction of a second: the C loop cannot be interrupted).
+fraction of a second: the C loop cannot be interrupted); the C loop counts the steps it
+completes into a tally the Python side reads, so that an interrupt between two calls
+knows exactly how many steps were done.
 """
 from __future__ import annotations
 
@@ -23,12 +25,13 @@ from typing import Sequence
 import numpy as np
 
 from .. import paths
+from ..errors import InputError
 from .plan import JACOBI, FMUPlan, MasterError, StepFailed
 
 #: the kernel's library beside the FMUs (fmu_build/native_kernel.py writes it)
 KERNEL_FILE = Path("native") / "stepping_kernel.so"
 KERNEL_SOURCE = Path(__file__).resolve().parent / "native" / "stepping_kernel.c"
-KERNEL_ABI = 1
+KERNEL_ABI = 2
 #: ``$ROBOFISH_KERNEL``: the master's default kernel, "auto" (compiled where it can), "native" or "python"
 ENV_KERNEL = "ROBOFISH_KERNEL"
 KERNELS = ("auto", "native", "python")
@@ -53,7 +56,7 @@ class RfEntry(ctypes.Structure):
 class RfStretch(ctypes.Structure):
     _fields_ = [("entries", _P), ("n_entries", _SIZE), ("der_active", _P), ("signals", _P), ("n_signals", _SIZE),
                 ("k0", ctypes.c_int64), ("n", ctypes.c_int64), ("t0", ctypes.c_double), ("h", ctypes.c_double),
-                ("record", _P), ("no_set_prior", ctypes.c_int32)]
+                ("record", _P), ("no_set_prior", ctypes.c_int32), ("completed", _P)]
 
 
 class RfFailure(ctypes.Structure):
@@ -105,7 +108,8 @@ def _load(path: Path) -> tuple[ctypes.CDLL | None, str]:
     if KERNEL_SOURCE.is_file():
         built = lib.rf_kernel_source_sha256().decode()
         if built != hashlib.sha256(KERNEL_SOURCE.read_bytes()).hexdigest():
-            return None, f"the compiled kernel {path} was built from another {KERNEL_SOURCE.name}: `robofish build`"
+            return None, (f"the compiled kernel {path} was built from another {KERNEL_SOURCE.name}: `robofish build` "
+                          "(a process that has loaded it keeps it: start a new one)")
     lib.rf_step.restype = ctypes.c_int
     lib.rf_step.argtypes = [ctypes.POINTER(RfStretch), ctypes.POINTER(RfFailure)]
     lib.rf_step_systems.restype = ctypes.c_int
@@ -114,8 +118,19 @@ def _load(path: Path) -> tuple[ctypes.CDLL | None, str]:
 
 
 def default_kernel() -> str:
-    """The kernel `Master` uses when none is named: ``$ROBOFISH_KERNEL``, else "auto"."""
-    return os.environ.get(ENV_KERNEL, "").strip() or "auto"
+    """The kernel `Master` uses when none is named: ``$ROBOFISH_KERNEL``, else "auto";
+    InputError for any other value."""
+    value = os.environ.get(ENV_KERNEL, "").strip()
+    if value and value not in KERNELS:
+        raise InputError(f"${ENV_KERNEL} = {value!r}: expected one of {', '.join(KERNELS)} (or unset: auto)")
+    return value or "auto"
+
+
+def record_fits(rec: np.ndarray, n_signals: int) -> bool:
+    """Whether the compiled kernel can write `rec`'s rows: C-contiguous, aligned, writable
+    float64 rows of `n_signals` (any other record goes through the Python loop)."""
+    return (rec.dtype == np.float64 and rec.ndim == 2 and rec.shape[1] == n_signals and rec.flags.c_contiguous
+            and rec.flags.aligned and rec.flags.writeable)
 
 
 def unsupported(plans: Sequence[FMUPlan]) -> str:
@@ -173,6 +188,9 @@ class NativeKernel:
         s.entries, s.n_entries, s.der_active = ctypes.addressof(self._entries), len(entries), ctypes.addressof(self._der)
         s.signals, s.n_signals = signals.ctypes.data, len(signals)
         self._failure = RfFailure()
+        self.completed = ctypes.c_int64(0)  # the C loop's tally of complete steps (see `__call__`)
+        s.completed = ctypes.addressof(self.completed)
+        self._record = None  # the record being written: kept alive until the next stretch
 
     def stretch(self, k0: int, n: int, t0: float, h: float, rec: np.ndarray | None, no_set_prior: int) -> RfStretch:
         """This master's next `n` steps as the C kernel takes them."""
@@ -183,10 +201,11 @@ class NativeKernel:
         if rec is None:
             s.record = None
         else:
-            if not (rec.flags.c_contiguous and rec.dtype == np.float64 and rec.shape[1:] == (len(self.signals),)):
-                raise ValueError(f"record rows of shape {rec.shape} ({rec.dtype}): expected C-contiguous float64 rows "
-                                 f"of {len(self.signals)}")
+            if not record_fits(rec, len(self.signals)):
+                raise ValueError(f"record rows of shape {rec.shape} ({rec.dtype}): expected C-contiguous, aligned, "
+                                 f"writable float64 rows of {len(self.signals)}")
             s.record = rec.ctypes.data
+        self._record = rec
         return s
 
     def failed(self, failure: RfFailure, done: int) -> StepFailed:
@@ -196,20 +215,21 @@ class NativeKernel:
         return StepFailed(done + failure.steps_done, failure.fmu_index, WHAT[failure.what], failure.status)
 
     def __call__(self, k0: int, n: int, t0: float, h: float, rec: np.ndarray | None, no_set_prior: int) -> int:
-        done = 0
-        step, failure = self.lib.rf_step, self._failure
+        """n steps in calls of at most `CHUNK`; the steps done are the C loop's tally
+        (`completed`), which only the C loop writes, so that an exception (Ctrl-C between
+        two calls) leaves in progress[0] exactly the steps complete."""
+        step, failure, tally = self.lib.rf_step, self._failure, self.completed
+        self.progress[0] = 0
+        tally.value = 0
         try:
-            while done < n:
+            while tally.value < n:
+                done = tally.value
                 m = min(CHUNK, n - done)
                 s = self.stretch(k0 + done, m, t0, h, rec[done:done + m] if rec is not None else None, no_set_prior)
                 if step(ctypes.byref(s), ctypes.byref(failure)):
                     raise self.failed(failure, done)
-                done += m
-        except StepFailed as e:
-            self.progress[0] = e.k
-            raise
         except BaseException:
-            self.progress[0] = done
+            self.progress[0] = tally.value
             raise
         return n
 
@@ -230,24 +250,28 @@ def choose_kernel(kernel: str | None, plans: Sequence[FMUPlan], scheme: str, sig
                   der_active: list[bool], progress: list[int]) -> tuple[NativeKernel | None, str]:
     """The master's `kernel` argument decided (None: `default_kernel`): the compiled kernel
     and "", or None and why not ("native" then raises MasterError; "auto" says why once)."""
+    named = kernel is not None
     kernel = default_kernel() if kernel is None else kernel
     if kernel not in KERNELS:
         raise MasterError(f"kernel = {kernel!r}: expected one of {list(KERNELS)}")
     if kernel == "python":
-        return None, "kernel = 'python'"
+        return None, "kernel = 'python'" if named else f"${ENV_KERNEL} = 'python'"
     native, why = native_stepping_loop(plans, scheme, signals, der_active, progress)
     if native is None and kernel == "native":
-        raise MasterError(f"kernel = 'native', but {why}")
+        if named:
+            raise MasterError(f"kernel = 'native', but {why}")
+        raise InputError(f"${ENV_KERNEL} = 'native', but {why}")
     if native is None:
         kernel_note(why)
     return native, why
 
 
-def step_systems(kernels: Sequence[NativeKernel], stretches: Sequence[RfStretch]) -> list[RfFailure]:
-    """Step each kernel's stretch in one C call (all kernels from one library); returns
-    each one's failure record (what = 0: it did all its steps)."""
+def step_systems(kernels: Sequence[NativeKernel], stretches: Sequence[RfStretch], failures=None) -> list[RfFailure]:
+    """Step each kernel's stretch in one C call (all kernels from one library); each one's
+    failure record (what = 0: no call failed; its tally says how many steps it did) goes to
+    `failures` (a ctypes array of RfFailure, allocated here when None) and is returned."""
     n = len(kernels)
-    failures = (RfFailure * n)()
+    failures = (RfFailure * n)() if failures is None else failures
     array = (RfStretch * n)(*stretches)
     kernels[0].lib.rf_step_systems(array, n, failures)
     return list(failures)

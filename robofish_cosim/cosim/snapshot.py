@@ -8,6 +8,7 @@ from __future__ import annotations
 import weakref
 
 from .fmu import FMU
+from .plan import MasterError
 
 
 def _free_states(fmus: list[FMU], states: list) -> None:
@@ -23,6 +24,11 @@ class Snapshot:
     """
 
     def __init__(self, master: "Master"):
+        stateless = [f"{n} ({f.path.name})" for n, f in zip(master.names, master.fmus)
+                     if not f.capabilities["canGetAndSetFMUstate"]]
+        if stateless:
+            raise MasterError(f"a snapshot needs every FMU's state, but {', '.join(stateless)} "
+                              f"declare{'s' if len(stateless) == 1 else ''} canGetAndSetFMUstate = false")
         self._master = master
         self.step_index = master.step_index
         self.time = master.time

@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ..cosim.batch import drive_together
+from ..cosim.batch import drive_together, project_fmus_only
 from .pike_ncpg import PikeNCPGEnv
 
 #: `max_episode_steps` of the registered ids (their `TimeLimit`)
@@ -25,8 +25,8 @@ class PikeNCPGVectorEnv(VectorEnv):
     (`reset(seed=s)`: env i gets s + i), bit for bit: each env's step and reset are its
     own (`PikeNCPGEnv.step_requests`, `reset_requests`), only their swims are batched
     (cosim/batch.py: one kernel call for all fish whose stretch has no hook due, split over
-    `threads` threads, each stepping its share of the fish in C without the GIL; the FMU
-    instances share nothing).  Fish with a disturbance (a hook every step) or without the
+    `threads` threads, each stepping its share of the fish in C without the GIL; the
+    project's FMU instances share nothing).  Fish with a disturbance (a hook every step) or without the
     compiled kernel swim one after the other, with the same results.
 
     ## Spaces
@@ -44,8 +44,10 @@ class PikeNCPGVectorEnv(VectorEnv):
     ## Arguments
 
     - `num_envs` (default 8), `max_episode_steps` (default 30, as the registered ids),
-      `autoreset_mode`, `threads` (default: the CPUs this process may use, at most
-      `num_envs`; 1 steps every fish on the calling thread);
+      `autoreset_mode`, `threads` (default None: the CPUs this process may use, at most
+      `num_envs`, where every FMU is one the project built, else 1; 1 steps every fish on
+      the calling thread; more for a user's FMU only where it is known to keep no global
+      state);
     - any other keyword: `PikeNCPGEnv`'s (e.g. `configuration="bounded"`).
     """
 
@@ -57,11 +59,9 @@ class PikeNCPGVectorEnv(VectorEnv):
         mode = AutoresetMode(autoreset_mode)
         if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.DISABLED):
             raise ValueError(f"autoreset_mode = {autoreset_mode!r}: expected 'NextStep' or 'Disabled'")
-        if threads is None:
-            threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-            raise ValueError(f"threads = {threads!r}: expected a whole number >= 1")
-        self.threads = min(threads, num_envs)
+        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+            raise ValueError(f"threads = {threads!r}: expected a whole number >= 1 (or None: decided per system)")
+        self._threads = threads
         self.envs = [PikeNCPGEnv(**env_kwargs) for _ in range(num_envs)]
         self.num_envs = num_envs
         self.max_episode_steps = max_episode_steps
@@ -75,6 +75,19 @@ class PikeNCPGVectorEnv(VectorEnv):
         self._elapsed = np.zeros(num_envs, dtype=np.int64)
         self._autoreset = np.zeros(num_envs, dtype=np.bool_)
 
+    @property
+    def threads(self) -> int:
+        """The threads the fish step on: `threads` as given, else (None) the CPUs this
+        process may use where every FMU is one of the project's own (`batch.project_fmus_only`;
+        decided once the systems are built), else 1."""
+        if self._threads is not None:
+            return min(self._threads, self.num_envs)
+        systems = [env.system for env in self.envs]
+        if any(s is None for s in systems) or not project_fmus_only(systems):
+            return 1
+        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        return min(cpus, self.num_envs)
+
     def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict | None = None):
         if seed is None:
             seeds: list[int | None] = [None] * self.num_envs
@@ -86,6 +99,10 @@ class PikeNCPGVectorEnv(VectorEnv):
                 raise ValueError(f"reset(seed = {seed!r}): expected one seed per env ({self.num_envs})")
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
+        if mask is not None and not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_
+                                     and mask.shape == (self.num_envs,) and mask.any()):
+            raise ValueError(f"reset options['reset_mask'] = {mask!r}: expected a bool array of shape "
+                             f"({self.num_envs},) with at least one True")
         which = range(self.num_envs) if mask is None else [i for i in range(self.num_envs) if mask[i]]
         results = drive_together([self.envs[i].reset_requests(seed=seeds[i], options=options or None)
                                   for i in which], self.threads)

@@ -14,7 +14,7 @@
 #include <string.h>
 #include "fmi2Functions.h"
 
-#define RF_KERNEL_ABI 1
+#define RF_KERNEL_ABI 2
 
 /* what failed (RfFailure.what) */
 enum { RF_OK = 0, RF_SET_REAL = 1, RF_SET_DERIVATIVES = 2, RF_DO_STEP = 3, RF_GET_REAL = 4, RF_BAD_ARGUMENT = 5 };
@@ -59,6 +59,7 @@ typedef struct {
     double h;
     double *record;                  /* NULL, or n rows of n_signals: signals after each step */
     int32_t no_set_prior;
+    int64_t *completed;              /* NULL, or counted up after each complete step (the caller's tally) */
 } RfStretch;
 
 /* Where a stretch stopped: steps complete, and what failed (what = RF_OK: nothing). */
@@ -116,6 +117,8 @@ int rf_step(const RfStretch *s, RfFailure *failure) {
         }
         if (s->record)
             memcpy(s->record + (size_t)k * s->n_signals, s->signals, s->n_signals * sizeof(double));
+        if (s->completed)
+            (*s->completed)++;
     }
     failure->steps_done = s->n;
     return 0;
