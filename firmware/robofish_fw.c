@@ -268,12 +268,23 @@ RfStatus rf_learn(RfController *c, const float obs[RF_OBS_DIM], int32_t action, 
 
 /* CRC-32 (IEEE 802.3, reflected, zlib's crc32) of the 4 little-endian bytes of v, continued
  * from crc (the running value before the final inversion: start with 0xffffffff). */
-static uint32_t crc32_word(uint32_t crc, uint32_t v) {
-    for (int byte = 0; byte < 4; byte++) {
-        crc ^= (v >> (8 * byte)) & 0xffu;
-        for (int bit = 0; bit < 8; bit++) crc = (crc >> 1) ^ (0xedb88320u & (0u - (crc & 1u)));
-    }
+static uint32_t crc32_byte(uint32_t crc, uint32_t byte) {
+    crc ^= byte & 0xffu;
+    for (int bit = 0; bit < 8; bit++) crc = (crc >> 1) ^ (0xedb88320u & (0u - (crc & 1u)));
     return crc;
+}
+
+static uint32_t crc32_word(uint32_t crc, uint32_t v) {
+    for (int byte = 0; byte < 4; byte++) crc = crc32_byte(crc, v >> (8 * byte));
+    return crc;
+}
+
+uint32_t rf_crc32(uint32_t crc, const void *data, size_t n) {
+    if (data == NULL || n == 0) return crc;
+    const uint8_t *p = (const uint8_t *)data;
+    crc ^= 0xffffffffu;
+    for (size_t i = 0; i < n; i++) crc = crc32_byte(crc, p[i]);
+    return crc ^ 0xffffffffu;
 }
 
 static uint32_t float_bits(float f) {
@@ -320,6 +331,12 @@ RfStatus rf_set_output_layer(RfController *c, const float *w, size_t n_w, const 
     }
     L->pos = L->size = 0;
     L->beta1_t = L->beta2_t = 1.0f;
+    return RF_OK;
+}
+
+RfStatus rf_output_layer_check(const RfController *c, uint32_t *crc) {
+    if (c == NULL || crc == NULL) return RF_BAD_ARGUMENT;
+    *crc = layer_crc(&c->learner.w[0][0], c->learner.b);   /* w is RF_N_ACTIONS x RF_FEATURES, contiguous */
     return RF_OK;
 }
 
@@ -519,6 +536,30 @@ RfStatus rf_cpg_command(RfController *c, const float amplitudes_deg[RF_JOINTS], 
     s.frequency = frequency_hz;
     if (offsets_rad)
         for (int i = 0; i < RF_JOINTS; i++) s.offset[i] = offsets_rad[i];
+    hand_over(c, &s);
+    return RF_OK;
+}
+
+RfStatus rf_set_agent_parameters(RfController *c, const float amplitudes_deg[RF_JOINTS], const float lags_deg[RF_LAGS]) {
+    if (c == NULL || amplitudes_deg == NULL || lags_deg == NULL) return RF_BAD_ARGUMENT;
+    float p[RF_PARAMS];
+    for (int i = 0; i < RF_JOINTS; i++) p[i] = amplitudes_deg[i];
+    for (int i = 0; i < RF_LAGS; i++) p[RF_JOINTS + i] = lags_deg[i];
+    if (!feasible(p)) return RF_BAD_ARGUMENT;
+    for (int i = 0; i < RF_JOINTS; i++) c->amplitudes_deg[i] = p[i];
+    for (int i = 0; i < RF_LAGS; i++) c->lags_deg[i] = p[RF_JOINTS + i];
+    c->last_action = -1;
+    return RF_OK;
+}
+
+RfStatus rf_cpg_swim(RfController *c, int on) {
+    if (c == NULL) return RF_BAD_ARGUMENT;
+    NcpgSettings s = latest_settings(c);
+    for (int i = 0; i < RF_JOINTS; i++) {
+        s.amplitude[i] = on ? c->amplitudes_deg[i] * DEG_TO_RAD : 0.0f;
+        s.offset[i] = 0.0f;
+    }
+    for (int i = 0; i < RF_LAGS; i++) s.phase_lag[i] = c->lags_deg[i] * DEG_TO_RAD;
     hand_over(c, &s);
     return RF_OK;
 }

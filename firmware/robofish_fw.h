@@ -167,6 +167,23 @@ uint32_t rf_joint_limits(const RfController *c, uint32_t *limited_ticks);
 RfStatus rf_cpg_command(RfController *c, const float amplitudes_deg[RF_JOINTS], const float lags_deg[RF_LAGS],
                         float frequency_hz, const float *offsets_rad);
 
+/* Set the agent's commanded parameters (deg: amplitudes[4], lags[3]), e.g. from the
+ * console (rf_link.h): within the prior knowledge (every value in [0, 60] deg, amplitudes
+ * non-decreasing head to tail), else RF_BAD_ARGUMENT and nothing changes.  The N-CPG is
+ * not commanded here (rf_cpg_swim does that); the next rf_decide starts from them and has
+ * no previous action to learn from (the parameters were not the agent's choice). */
+RfStatus rf_set_agent_parameters(RfController *c, const float amplitudes_deg[RF_JOINTS], const float lags_deg[RF_LAGS]);
+
+/* Swim or rest: on = 1 commands the N-CPG with the agent's parameters and zero offsets,
+ * on = 0 commands zero amplitudes and offsets (the tail straightens), lags and frequency
+ * kept.  Either way the amplitudes ramp as eq. 12 makes them and rf_cpg_tick limits the
+ * joints to the servo, so neither jerks a joint.  RF_BAD_ARGUMENT for a NULL c. */
+RfStatus rf_cpg_swim(RfController *c, int on);
+
+/* CRC-32 as zlib's crc32(crc, data, n) (IEEE 802.3, reflected, 0xedb88320): start with 0,
+ * continue with the value returned; crc unchanged for NULL data or n = 0. */
+uint32_t rf_crc32(uint32_t crc, const void *data, size_t n);
+
 /* Measurements beyond this are a sensor fault, not a swimming pike (the paper's pike
  * swims at 0.3 m/s): rf_decide refuses |u| or v_range above it, which also keeps the
  * float32 reward finite. */
@@ -223,6 +240,9 @@ void rf_agent_parameters(const RfController *c, float amplitudes_deg[RF_JOINTS],
 #define RF_OUTPUT_WEIGHTS (RF_N_ACTIONS * RF_FEATURES)
 RfStatus rf_get_output_layer(const RfController *c, float *w, size_t n_w, float *b, size_t n_b, uint32_t *crc);
 RfStatus rf_set_output_layer(RfController *c, const float *w, size_t n_w, const float *b, size_t n_b, uint32_t crc);
+/* The current layer's check value alone, without copying it out (the console link reads
+ * the layer in chunks).  RF_BAD_ARGUMENT for a NULL c or crc. */
+RfStatus rf_output_layer_check(const RfController *c, uint32_t *crc);
 int rf_features_count(void);
 
 #endif

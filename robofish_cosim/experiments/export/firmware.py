@@ -37,7 +37,7 @@ from ...task.paper import MAX_DEG, PAPER_AMPLITUDES_DEG, PAPER_PHASE_LAGS_DEG
 from ...scenario.schema import DEFAULT_EVERY, DEFAULT_FIRST_DECISION
 from .example import EXAMPLE_OUTPUTS, example_files
 
-COPIED = ("ncpg_core.h", "ncpg_core.c", "robofish_fw.h", "robofish_fw.c")
+COPIED = ("ncpg_core.h", "ncpg_core.c", "robofish_fw.h", "robofish_fw.c", "rf_link.h", "rf_link.c")
 GENERATED = ("rf_agent.h", "rf_agent.c")
 FIRMWARE_OUTPUTS = COPIED + GENERATED + EXAMPLE_OUTPUTS
 MAX_SEED = 2 ** 32 - 1  # as every --seed of the command line
