@@ -307,6 +307,8 @@ static size_t frame_received(RfLink *l, RfController *c, uint8_t *out, size_t ca
 
 /* ---------------------------------------------------------------- the link */
 
+size_t rf_link_size(void) { return sizeof(RfLink); }
+
 void rf_link_init(RfLink *l) {
     if (l == NULL) return;
     l->rx_len = 0;

@@ -89,6 +89,9 @@ typedef struct {
     uint32_t frames_ok, frames_refused;
 } RfLink;
 
+/* sizeof(RfLink), for callers that allocate it from another language. */
+size_t rf_link_size(void);
+
 /* Resting, no upload, a JOINTS frame every 20 ticks (50 Hz at the 1 ms servo period). */
 void rf_link_init(RfLink *l);
 

@@ -206,6 +206,7 @@ ROOMS: dict[str, set[str]] = {
     "cpg_tools": set(),
     "servo_identification": set(),
     "export": set(),
+    "console": {"export"},
     "adaptation": {"execution", "single_run"},
     "batch": {"execution", "single_run", "optimisation"},
 }

@@ -1,7 +1,7 @@
 """The `robofish` command: one verb per job."""
 from __future__ import annotations
 
-# The verbs live in one module per group (model, optimise, runs, batch, servo, traces, export),
+# The verbs live in one module per group (model, optimise, runs, batch, servo, traces, export, console),
 # each verb's parser beside its handler; here: the parser that gathers them, in `--help`'s
 # order, and the command's one error boundary.
 import argparse
@@ -9,7 +9,7 @@ import os
 import sys
 
 from ..errors import report_error
-from . import batch, export, model, optimise, runs, servo, traces
+from . import batch, console, export, model, optimise, runs, servo, traces
 
 
 class _Parser(argparse.ArgumentParser):
@@ -24,7 +24,7 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="robofish", description=__doc__)
     sub = ap.add_subparsers(dest="verb", required=True)
-    for group in (model, optimise, runs, batch, servo, traces, export):
+    for group in (model, optimise, runs, batch, servo, traces, export, console):
         group.add_parsers(sub)
     return ap
 

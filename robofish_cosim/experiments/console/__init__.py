@@ -1,0 +1,1 @@
+"""`robofish console`: driving a robot, or its emulator, over the console link (docs/console_link.md)."""
