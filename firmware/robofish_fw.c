@@ -475,6 +475,20 @@ RfStatus rf_init(RfController *c, const float *amplitudes_deg, const float *lags
     return RF_OK;
 }
 
+RfStatus rf_init_at_rest(RfController *c, const float *amplitudes_deg, const float *lags_deg) {
+    RfStatus s = rf_init(c, amplitudes_deg, lags_deg);
+    if (s != RF_OK) return s;
+    NcpgSettings *set = &c->cpg_settings;
+    for (int i = 0; i < RF_JOINTS; i++) set->amplitude[i] = 0.0f;
+    ncpg_params(set, &c->cpg_params);
+    c->next_settings = *set;
+    ncpg_init(&c->cpg, set);
+    NcpgOutputs o;
+    ncpg_outputs(&c->cpg, set, &c->cpg_params, &o);
+    for (int i = 0; i < RF_JOINTS; i++) c->theta[i] = o.theta[i];
+    return RF_OK;
+}
+
 RfStatus rf_cpg_tick(RfController *c, float theta[RF_JOINTS], float dtheta[RF_JOINTS]) {
     if (c == NULL || theta == NULL) return RF_BAD_ARGUMENT;
     if (c->command_ready) {  /* take the command rf_decide or rf_cpg_command handed over */

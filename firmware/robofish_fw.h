@@ -144,6 +144,11 @@ size_t rf_controller_size(void);
  * RF_BAD_ARGUMENT if c is NULL or the parameters break the prior knowledge. */
 RfStatus rf_init(RfController *c, const float *amplitudes_deg, const float *lags_deg);
 
+/* rf_init, but resting: the N-CPG starts with zero amplitudes (the tail straight and
+ * still) until rf_cpg_swim(c, 1) commands the agent's parameters.  The start of a robot
+ * driven from the console (rf_link.h), whose joints move on START only. */
+RfStatus rf_init_at_rest(RfController *c, const float *amplitudes_deg, const float *lags_deg);
+
 /* One servo period: advance the N-CPG by RF_SERVO_PERIOD_S and write the joint angles
  * theta[0..3] (rad) after it; dtheta (rad/s), may be NULL, the joint speeds.  What it
  * writes is the N-CPG's output limited to what the servo can do: clamped to the servo

@@ -66,9 +66,8 @@ int main(int argc, char **argv) {
     }
     RfController c;   /* 41 kB of main's stack with the link */
     RfLink link;
-    if (rf_init(&c, NULL, NULL) != RF_OK) return 1;
+    if (rf_init_at_rest(&c, NULL, NULL) != RF_OK) return 1;   /* the joints move on START only */
     rf_link_init(&link);
-    (void)rf_cpg_swim(&c, 0);   /* at rest until START */
     uint8_t out[RF_LINK_MAX_WIRE], in[512];
     float theta[RF_JOINTS], dtheta[RF_JOINTS];
     const double t0 = now_s();
