@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	@test -x $(PY) || $(STEP) 'create $(VENV)' $(PYTHON) -m venv $(VENV)
 	@$(STEP) 'upgrade pip' $(PY) -m pip install -q --upgrade pip
 	@$(STEP) 'install torch 2.13.0 (the CPU build)' $(PY) -m pip install -q torch==2.13.0
-	@$(STEP) 'install the project with its test, ray, tune and sb3 extras' $(PY) -m pip install -q -e '.[test,ray,tune,sb3]'
+	@$(STEP) 'install the project with its test, ray, tune, sb3 and console extras' $(PY) -m pip install -q -e '.[test,ray,tune,sb3,console]'
 	@touch $(STAMP)
 
 venv: $(STAMP)

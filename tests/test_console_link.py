@@ -19,12 +19,16 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from firmware_lib import FW_SOURCES, HOST_FLAGS, Firmware, agent_define
+pytest.importorskip("cobs", reason="the console extra is not installed: pip install -e '.[console]'")
+pytest.importorskip("serial", reason="the console extra is not installed: pip install -e '.[console]'")
+
+from firmware_lib import ARM_CC, ARM_FLAGS, FW_SOURCES, HOST_FLAGS, Firmware, agent_define, arm_run
 from fmu_harness import ENV as SANITIZER_ENV, SANITIZERS
 from robofish_cosim.experiments.export.firmware import export_firmware
 from robofish_cosim.io import console_link as L
 from robofish_cosim.io.trace_reader import read_trace
 from test_firmware import AGENT
+from test_firmware_arm import needs_toolchain
 
 ROOT = Path(__file__).resolve().parent.parent
 F = ctypes.c_float
@@ -370,6 +374,18 @@ def test_random_streams_under_asan_and_ubsan(firmware_dir, tmp_path):
     assert any(f.type == L.JOINTS_TLM for f in frames)
 
 
+@needs_toolchain
+def test_the_link_cross_compiles_for_cortex_m4f_without_data_and_with_a_small_stack(firmware_dir, tmp_path):
+    obj = tmp_path / "rf_link.o"
+    arm_run([ARM_CC, *ARM_FLAGS, "-fstack-usage", "-c", str(firmware_dir / "rf_link.c"), "-o", str(obj)], ARM_CC)
+    text, data, bss = (int(x) for x in arm_run(["arm-none-eabi-size", str(obj)], "size").splitlines()[1].split()[:3])
+    assert data == 0 and bss == 0 and text < 4096   # no globals; 2.5 kB of flash measured
+    frames = {line.split("\t")[0].split(":")[-1]: int(line.split("\t")[1])
+              for line in (tmp_path / "rf_link.su").read_text().splitlines()}
+    # rf_link_tick runs in the servo interrupt: its frames add to the stack budget of docs/firmware.md
+    assert frames["rf_link_tick"] + frames["rf_link_write_frame"] + frames["cobs_put_all"] <= 256, frames
+
+
 # ---------------------------------------------------------------- the console and the emulator over a pty
 
 
@@ -424,9 +440,9 @@ def test_robofish_console_drives_the_emulator_over_a_pty_and_logs_to_mcap(firmwa
     assert np.allclose(decisions["mean_u_m_s"], 0.05 + 0.004 * before.mean(axis=1), rtol=1e-5)
     statuses = t.table("/console/status")
     assert list(statuses["command"][:3]) == ["set_telemetry", "set_cpg", "start"] and set(statuses["status"]) == {"ok"}
-    with np.load(layer) as z:   # the layer read back is the agent's own (nothing learnt before learning_starts)
-        w, b, check = z["w"], z["b"], int(z["check"])
-    assert w.shape == (15, 64) and check == L.layer_check(w.ravel(), b, int(z["network_id"]))
+    with np.load(layer) as z:   # the layer read back, with the check value the robot gave
+        w, b, check, net = z["w"], z["b"], int(z["check"]), int(z["network_id"])
+    assert w.shape == (15, 64) and check == L.layer_check(w.ravel(), b, net)
     # and a layer read from the robot loads back into it
     r = run_console(emu, ["--load-weights", str(layer), "--read-layer"])
     assert r.returncode == 0 and f"check {check:08x}" in r.stdout, r.stderr
