@@ -10,6 +10,11 @@
 #define UNKNOWN_SEQ 0xffffu
 #define DEFAULT_TELEMETRY_EVERY 20u
 
+/* what the frame layouts assume of the exported network (C99 has no static_assert) */
+typedef char rf_link_decision_fits[(RF_LINK_DECISION_PAYLOAD <= RF_LINK_MAX_PAYLOAD) ? 1 : -1];
+typedef char rf_link_offsets_fit[(RF_LINK_LAYER_VALUES <= 0xffffu) ? 1 : -1];
+typedef char rf_link_actions_fit[(RF_N_ACTIONS <= 255) ? 1 : -1];
+
 /* ---------------------------------------------------------------- little-endian fields */
 
 static void put_u16(uint8_t *p, uint32_t v) {
@@ -177,7 +182,7 @@ static size_t info(RfLink *l, RfController *c, const Frame *f, uint8_t *out, siz
     put_u32(p + 56, l->ticks);
     put_u32(p + 60, l->decisions);
     l->frames_ok++;
-    return rf_link_write_frame(RF_TLM_INFO, (uint16_t)f->seq, p, 64, out, cap);
+    return rf_link_write_frame(RF_TLM_INFO, (uint16_t)f->seq, p, RF_LINK_INFO_PAYLOAD, out, cap);
 }
 
 static size_t set_cpg(RfLink *l, RfController *c, const Frame *f, uint8_t *out, size_t cap) {
@@ -316,7 +321,7 @@ void rf_link_init(RfLink *l) {
     l->swimming = 0;
     l->telemetry_every = DEFAULT_TELEMETRY_EVERY;
     l->ticks = l->decisions = 0;
-    l->telemetry_seq = 0;
+    l->joints_seq = l->decision_seq = 0;
     l->loading = 0;
     l->staged_count = 0;
     l->frames_ok = l->frames_refused = 0;
@@ -347,7 +352,7 @@ size_t rf_link_tick(RfLink *l, RfController *c, float theta[RF_JOINTS], float dt
         for (int i = 0; i < RF_JOINTS; i++) dtheta[i] = rate[i];
     l->ticks++;
     if (l->telemetry_every == 0 || l->ticks % l->telemetry_every != 0 || out == NULL || cap < RF_LINK_MAX_WIRE) return 0;
-    uint8_t *p = l->payload;
+    uint8_t *p = l->joints_payload;
     put_u32(p, l->ticks);
     for (int i = 0; i < RF_JOINTS; i++) {
         put_f32(p + 4 + 4 * i, theta[i]);
@@ -355,7 +360,7 @@ size_t rf_link_tick(RfLink *l, RfController *c, float theta[RF_JOINTS], float dt
     }
     p[36] = (uint8_t)(rf_joint_limits(c, NULL) & 0xffu);
     p[37] = (uint8_t)(l->swimming ? 1 : 0);
-    return rf_link_write_frame(RF_TLM_JOINTS, l->telemetry_seq++, p, 38, out, cap);
+    return rf_link_write_frame(RF_TLM_JOINTS, l->joints_seq++, p, RF_LINK_JOINTS_PAYLOAD, out, cap);
 }
 
 size_t rf_link_decide(RfLink *l, RfController *c, float mean_u, float v_range, RfDecision *d,
@@ -388,5 +393,5 @@ size_t rf_link_decide(RfLink *l, RfController *c, float mean_u, float v_range, R
     for (int i = 0; i < RF_JOINTS; i++) put_f32(p + 30 + 4 * i, dd->amplitudes_deg[i]);
     for (int i = 0; i < RF_LAGS; i++) put_f32(p + 46 + 4 * i, dd->lags_deg[i]);
     for (int a = 0; a < RF_N_ACTIONS; a++) put_f32(p + 58 + 4 * a, dd->q[a]);
-    return rf_link_write_frame(RF_TLM_DECISION, l->telemetry_seq++, p, 58 + 4 * RF_N_ACTIONS, out, cap);
+    return rf_link_write_frame(RF_TLM_DECISION, l->decision_seq++, p, RF_LINK_DECISION_PAYLOAD, out, cap);
 }

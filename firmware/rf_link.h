@@ -8,8 +8,12 @@
  * frame alone: the parser starts afresh at each 0x00.
  *
  * C99, no heap, no globals: all state is the caller's RfLink (rf_link_init once), beside
- * its RfController.  Not reentrant per link: feed the bytes (rf_link_receive), tick
- * (rf_link_tick) and decide (rf_link_decide) from one context, or guard the link.  Every
+ * its RfController.  Contexts: rf_link_tick may run in the servo interrupt while
+ * rf_link_receive and rf_link_decide run in the main loop (the interrupt builds its frames
+ * in a buffer of its own and shares with the main loop only 32-bit words that one side
+ * writes whole: ticks, swimming, telemetry_every); rf_link_receive and rf_link_decide must
+ * not preempt each other (a UART interrupt puts the bytes in a ring buffer of the robot's,
+ * the main loop feeds them).  Every
  * received frame gets exactly one reply frame (a STATUS, or INFO / LAYER_DATA for the
  * queries); a refused frame changes nothing in the RfController, so no joint moves for
  * it.  The joints themselves always go through rf_cpg_tick's limits: within the servo's
@@ -34,6 +38,9 @@
 #define RF_LINK_MAX_VALUES 60u
 #define RF_LINK_LAYER_VALUES (RF_OUTPUT_WEIGHTS + RF_N_ACTIONS)
 #define RF_LINK_MAX_TELEMETRY_EVERY 60000u
+#define RF_LINK_JOINTS_PAYLOAD 38u
+#define RF_LINK_DECISION_PAYLOAD (58u + 4u * RF_N_ACTIONS)
+#define RF_LINK_INFO_PAYLOAD 64u
 
 /* Frame types: commands (console -> robot) below 0x80, replies and telemetry from 0x80. */
 typedef enum {
@@ -76,13 +83,14 @@ typedef enum {
 typedef struct {
     uint8_t rx[RF_LINK_MAX_ENCODED];   /* COBS bytes since the last 0x00 */
     uint8_t frame[RF_LINK_MAX_FRAME];  /* the frame decoded from them */
-    uint8_t payload[RF_LINK_MAX_PAYLOAD];   /* a reply being built */
+    uint8_t payload[RF_LINK_MAX_PAYLOAD];   /* a reply or a DECISION being built (main loop) */
+    uint8_t joints_payload[RF_LINK_JOINTS_PAYLOAD];   /* a JOINTS frame being built (servo interrupt) */
     uint32_t rx_len;
     int32_t rx_overflow;               /* more than RF_LINK_MAX_ENCODED bytes before a 0x00 */
     int32_t swimming;                  /* START ... STOP */
     uint32_t telemetry_every;          /* ticks between JOINTS frames, 0: none */
     uint32_t ticks, decisions;         /* since rf_link_init */
-    uint16_t telemetry_seq;            /* sequence of the robot's own frames */
+    uint16_t joints_seq, decision_seq; /* sequence numbers of the robot's own frames, one counter per context */
     int32_t loading;                   /* a LOAD_BEGIN was accepted */
     uint32_t staged_count;             /* values received so far */
     float staged[RF_LINK_LAYER_VALUES];   /* the upload: weights row-major, then biases */
