@@ -136,6 +136,16 @@ def test_any_frame_is_written_alike_by_both_sides(robot, payload, type_, seq):
     assert out.raw[:n] == L.encode_frame(type_, seq, payload)
 
 
+def test_the_crc_is_zlibs_crc32(robot):
+    """CRC-32/ISO-HDLC: its check value, and zlib's on random data, chained as zlib chains."""
+    robot.lib.rf_crc32.restype = ctypes.c_uint32
+    robot.lib.rf_crc32.argtypes = [ctypes.c_uint32, ctypes.c_char_p, ctypes.c_size_t]
+    assert robot.lib.rf_crc32(0, b"123456789", 9) == zlib.crc32(b"123456789") == 0xCBF43926
+    data = np.random.default_rng(0).integers(0, 256, 1000, dtype=np.uint8).tobytes()
+    assert robot.lib.rf_crc32(robot.lib.rf_crc32(0, data[:333], 333), data[333:], 667) == zlib.crc32(data)
+    assert robot.lib.rf_crc32(0x1234, None, 5) == 0x1234
+
+
 def _unstuffed(encoded: bytes) -> bytes:
     from cobs import cobs
     return cobs.decode(encoded)
@@ -443,9 +453,19 @@ def test_robofish_console_drives_the_emulator_over_a_pty_and_logs_to_mcap(firmwa
     with np.load(layer) as z:   # the layer read back, with the check value the robot gave
         w, b, check, net = z["w"], z["b"], int(z["check"]), int(z["network_id"])
     assert w.shape == (15, 64) and check == L.layer_check(w.ravel(), b, net)
-    # and a layer read from the robot loads back into it
-    r = run_console(emu, ["--load-weights", str(layer), "--read-layer"])
-    assert r.returncode == 0 and f"check {check:08x}" in r.stdout, r.stderr
+    # a layer read from the robot loads back into one (the emulator's own pty this time)
+    proc = subprocess.Popen([str(emu), "pty", "20", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, **SANITIZER_ENV))
+    try:
+        port = proc.stdout.readline().strip()
+        assert port.startswith("/dev/"), proc.stderr.read()
+        r = subprocess.run([sys.executable, "-m", "robofish_cosim.cli", "console", "--port", port, "--load-weights",
+                            str(layer), "--read-layer"], capture_output=True, text=True, timeout=120,
+                           env=dict(os.environ, PYTHONPATH=str(ROOT)))
+        assert r.returncode == 0 and f"check {check:08x}" in r.stdout, r.stderr
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
 
 
 def test_console_refusals_and_bad_flags_are_one_line(firmware_dir, tmp_path):

@@ -4,20 +4,23 @@
  *
  *   console_emulator DEVICE [SPEED] [MAX_SECONDS]
  *
- * DEVICE: a tty path, or fd:N for a file descriptor it inherits (a pty's master side);
+ * DEVICE: a tty path, fd:N for a file descriptor it inherits (a pty's master side), or
+ * pty: a new pseudo-terminal, whose path for the console it prints on stdout (one line);
  * SPEED: simulated seconds per wall second (default 1); MAX_SECONDS: wall time after which
- * it ends (default 600).  It also ends when the line hangs up (the other side closed).
+ * it ends (default 600).  It also ends when the line hangs up (the other side closed; not
+ * with pty, which keeps its terminal open for consoles to come and go).
  *
  * The plant is a stand-in, not physics: the mean forward speed and the lateral range the
  * decisions get are simple functions of the commanded amplitudes, so that decisions,
  * rewards and online updates happen.  A host program, POSIX; not part of the firmware. */
-#define _POSIX_C_SOURCE 200809L
+#define _XOPEN_SOURCE 600   /* posix_openpt, grantpt, unlockpt, ptsname */
 #include <errno.h>
 #include <fcntl.h>
 #include <poll.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <termios.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -40,6 +43,26 @@ static void send_frame(int fd, const uint8_t *p, size_t n) {
     }
 }
 
+/* A new pty, raw both ways (no echo of the robot's frames back to it); its master side,
+ * and in *slave the terminal held open for the console. */
+static int open_pty(int *slave) {
+    int fd = posix_openpt(O_RDWR | O_NOCTTY);
+    if (fd < 0 || grantpt(fd) != 0 || unlockpt(fd) != 0) return -1;
+    const char *name = ptsname(fd);
+    *slave = name ? open(name, O_RDWR | O_NOCTTY) : -1;
+    struct termios tio;
+    if (*slave < 0 || tcgetattr(*slave, &tio) != 0) return -1;
+    tio.c_iflag &= ~(tcflag_t)(IGNBRK | BRKINT | PARMRK | ISTRIP | INLCR | IGNCR | ICRNL | IXON);
+    tio.c_oflag &= ~(tcflag_t)OPOST;
+    tio.c_lflag &= ~(tcflag_t)(ECHO | ECHONL | ICANON | ISIG | IEXTEN);
+    tio.c_cflag &= ~(tcflag_t)(CSIZE | PARENB);
+    tio.c_cflag |= CS8;
+    if (tcsetattr(*slave, TCSANOW, &tio) != 0) return -1;
+    printf("%s\n", name);
+    fflush(stdout);
+    return fd;
+}
+
 static void toy_plant(const RfController *c, float *mean_u, float *v_range) {
     float a[RF_JOINTS], lags[RF_LAGS], mean = 0.0f;
     rf_agent_parameters(c, a, lags);
@@ -59,7 +82,9 @@ int main(int argc, char **argv) {
                 argc > 2 ? argv[2] : "1", argc > 3 ? argv[3] : "600");
         return 2;
     }
-    int fd = strncmp(argv[1], "fd:", 3) == 0 ? atoi(argv[1] + 3) : open(argv[1], O_RDWR | O_NOCTTY);
+    int slave = -1;
+    int fd = strcmp(argv[1], "pty") == 0 ? open_pty(&slave)
+             : strncmp(argv[1], "fd:", 3) == 0 ? atoi(argv[1] + 3) : open(argv[1], O_RDWR | O_NOCTTY);
     if (fd < 0 || fcntl(fd, F_SETFL, fcntl(fd, F_GETFL) | O_NONBLOCK) != 0) {
         fprintf(stderr, "%s: cannot open %s: %s\n", argv[0], argv[1], strerror(errno));
         return 2;

@@ -7,6 +7,8 @@ The library (docs/firmware.md) is made of
 - ``robofish_fw.c``/``.h`` (``firmware/``): the controller: N-CPG tick, Q network, the
   env's observation/action semantics and prior knowledge, the online output-layer update
   and the reset-to-best of `agents.online`;
+- ``rf_link.c``/``.h`` (``firmware/``): the console link, the robot's side of the protocol
+  `robofish console` speaks (docs/console_link.md);
 - ``rf_agent.c``/``.h``, generated here: the Q network's weights as const float arrays,
   the observation normalisation and every setting the Python side uses (online learning,
   revert, task constants, the N-CPG's parameters from its model.toml), and the seed
