@@ -57,8 +57,15 @@ class ConsoleLink:
 
     # ---------------------------------------------------------------- bytes
 
+    def _io(self, op, *args):
+        """A read or write of the port; a port that fails (unplugged, closed) is one line."""
+        try:
+            return op(*args)
+        except (OSError, ValueError) as e:  # serial.SerialException is an OSError
+            raise InputError(f"{self.name}: the port failed ({e})") from e
+
     def _frames(self) -> list:
-        data = self.port.read(max(1, self.port.in_waiting))
+        data = self._io(lambda: self.port.read(max(1, self.port.in_waiting)))
         out = []
         for f in self.decoder.feed(data) if data else []:
             if isinstance(f, proto.BadFrame):
@@ -80,8 +87,8 @@ class ConsoleLink:
     def send(self, type_: int, payload: bytes = b"") -> int:
         """Send one command frame; its sequence number."""
         self.seq = (self.seq + 1) & 0xFFFF
-        self.port.write(proto.encode_frame(type_, self.seq, payload))
-        self.port.flush()
+        frame = proto.encode_frame(type_, self.seq, payload)
+        self._io(lambda: (self.port.write(frame), self.port.flush()))
         return self.seq
 
     def listen(self, seconds: float) -> None:

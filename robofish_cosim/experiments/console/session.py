@@ -153,9 +153,14 @@ def run_session(plan: Plan, out=print) -> dict[str, Any]:
     check_plan(plan)
     port = open_port(plan.port, plan.baudrate)
     log = TelemetryLog(plan.log, plan.port) if plan.log else None
-    seen: dict[str, Any] = {"decisions": 0, "joints": 0}
+    seen: dict[str, Any] = {"decisions": 0, "joints": 0, "lost": 0}
+    last_seq: dict[int, int] = {}
 
     def on_frame(f, parsed):
+        if f.type in (proto.JOINTS_TLM, proto.DECISION):   # the robot numbers each kind: a gap is a lost frame
+            if f.type in last_seq:
+                seen["lost"] += (f.seq - last_seq[f.type] - 1) % 0x10000
+            last_seq[f.type] = f.seq
         if f.type == proto.DECISION:
             seen["decisions"] += 1
             out(f"decision {parsed['decision']}: u {parsed['mean_u_m_s']:.3f} m/s, reward {parsed['reward']:.3f}, "
@@ -220,5 +225,6 @@ def run_session(plan: Plan, out=print) -> dict[str, Any]:
     if log:
         log.writer.close()
     if log:
-        out(f"wrote {plan.log} ({seen['joints']} joint frames, {seen['decisions']} decisions)")
+        out(f"wrote {plan.log} ({seen['joints']} joint frames, {seen['decisions']} decisions, "
+            f"{seen['lost']} telemetry frames lost, {seen['bad_frames']} garbled)")
     return seen
