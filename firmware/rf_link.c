@@ -99,19 +99,19 @@ static size_t cobs_end(CobsWriter *c) {
     return c->w;
 }
 
-/* The frame COBS-encoded in in[0..n-1] into out (cap bytes): its length, or -1 when the
- * bytes are no COBS (a code running past the end) or it does not fit. */
+/* The frame COBS-encoded in in[0..n-1] into out (cap bytes): its length, -1 when the
+ * bytes are no COBS (a code running past the end), -2 when it does not fit. */
 static long cobs_decode(const uint8_t *in, size_t n, uint8_t *out, size_t cap) {
     size_t r = 0, w = 0;
     while (r < n) {
         uint8_t code = in[r++];
         if (code == 0 || r + (size_t)code - 1 > n) return -1;
         for (uint8_t k = 1; k < code; k++) {
-            if (w >= cap) return -1;
+            if (w >= cap) return -2;
             out[w++] = in[r++];
         }
         if (code != 0xff && r < n) {
-            if (w >= cap) return -1;
+            if (w >= cap) return -2;
             out[w++] = 0;
         }
     }
@@ -296,6 +296,7 @@ static size_t dispatch(RfLink *l, RfController *c, const Frame *f, uint8_t *out,
 /* The frame in l->rx: decoded, checked, dispatched; the reply's length. */
 static size_t frame_received(RfLink *l, RfController *c, uint8_t *out, size_t cap) {
     long n = cobs_decode(l->rx, l->rx_len, l->frame, sizeof l->frame);
+    if (n == -2) return status_frame(l, RF_LINK_BAD_LENGTH, UNKNOWN_TYPE, UNKNOWN_SEQ, 0, out, cap);
     if (n < 0) return status_frame(l, RF_LINK_BAD_CRC, UNKNOWN_TYPE, UNKNOWN_SEQ, 0, out, cap);
     size_t len = (size_t)n;
     if (len < RF_LINK_HEADER + RF_LINK_CRC)

@@ -238,6 +238,7 @@ BAD_INPUTS = {   # name: (the frame, frames accepted before it, its status code,
     "a torn frame, then noise": (_frame_with()[:20] + b"\x13\x37\0", [], L.BAD_CRC, U),
     "broken COBS": (b"\0\x09\x01\x01\0", [], L.BAD_CRC, U),
     "a frame longer than any": (b"\0" + b"\x11" * 400 + b"\0", [], L.BAD_LENGTH, U),
+    "a frame that decodes too long": (b"\0" + b"\x01" * 260 + b"\0", [], L.BAD_LENGTH, U),   # 259 zero bytes
     "an unknown command": (_frame_with(type_=0x42, payload=b""), [], L.UNKNOWN_COMMAND, 9),
     "a telemetry type sent to the robot": (_frame_with(type_=L.JOINTS_TLM, payload=b""), [], L.UNKNOWN_COMMAND, 9),
     "a wrong version": (_frame_with(version=2), [], L.WRONG_VERSION, 9),

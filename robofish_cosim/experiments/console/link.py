@@ -68,6 +68,8 @@ class ConsoleLink:
         data = self._io(lambda: self.port.read(max(1, self.port.in_waiting)))
         out = []
         for f in self.decoder.feed(data) if data else []:
+            if isinstance(f, proto.Frame) and f.version != proto.VERSION:   # a frame of a protocol we do not speak
+                f = proto.BadFrame(proto.WRONG_VERSION, len(f.payload))
             if isinstance(f, proto.BadFrame):
                 self.bad_frames += 1
                 if self.on_bad:
