@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import signal
 import struct
 import subprocess
 import sys
@@ -485,3 +486,29 @@ def test_console_refusals_and_bad_flags_are_one_line(firmware_dir, tmp_path):
     r = subprocess.run([sys.executable, "-m", "robofish_cosim.cli", "console", "--port", str(tmp_path / "no_tty")],
                        capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
     assert r.returncode == 2 and "--port" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_ctrl_c_while_listening_still_stops_the_robot_and_finishes_the_trace(firmware_dir, tmp_path):
+    emu = build_emulator(firmware_dir, tmp_path / "console_emulator", sanitize=False)
+    proc = subprocess.Popen([str(emu), "pty", "20", "60"], stdout=subprocess.PIPE, text=True)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    try:
+        port = proc.stdout.readline().strip()
+        console = subprocess.Popen([sys.executable, "-m", "robofish_cosim.cli", "console", "--port", port, "--start",
+                                    "--duration", "60", "--stop", "--log", str(tmp_path / "c.mcap")],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        line = ""
+        while "decision 1:" not in line:   # swimming and deciding
+            line = console.stdout.readline()
+            assert line or console.poll() is None, console.stderr.read()
+        console.send_signal(signal.SIGINT)
+        _, err = console.communicate(timeout=30)
+        assert console.returncode == 130 and "interrupted; the robot was sent stop" in err, err
+        r = subprocess.run([sys.executable, "-m", "robofish_cosim.cli", "console", "--port", port],
+                           capture_output=True, text=True, env=env, timeout=60)
+        assert r.returncode == 0 and "at rest" in r.stdout, r.stderr
+        t = read_trace(tmp_path / "c.mcap")
+        assert t.count("/console/decision") >= 1 and t.table("/console/status")["command"][-1] == "stop"
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)

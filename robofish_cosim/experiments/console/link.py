@@ -93,6 +93,10 @@ class ConsoleLink:
         self._io(lambda: (self.port.write(frame), self.port.flush()))
         return self.seq
 
+    def resync(self) -> None:
+        """A lone 0x00: ends whatever half frame the line held, so that the next frame is whole."""
+        self._io(lambda: (self.port.write(b"\0"), self.port.flush()))
+
     def listen(self, seconds: float) -> None:
         """Take the telemetry that arrives for `seconds`."""
         end = time.monotonic() + seconds

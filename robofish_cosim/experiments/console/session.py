@@ -173,7 +173,7 @@ def run_session(plan: Plan, out=print) -> dict[str, Any]:
 
     link = ConsoleLink(port, plan.timeout, on_frame, log.bad if log else None, name=f"the robot on {plan.port}")
     try:
-        port.write(b"\0")  # ends whatever half frame the line held
+        link.resync()
         info = seen["info"] = link.info()
         out(f"robot: protocol {info['version']}, network {info['network_id']:08x}, {info['n_actions']} actions x "
             f"{info['features']} features, joints within +-{info['joint_limit_rad']:.4f} rad and "
@@ -206,6 +206,8 @@ def run_session(plan: Plan, out=print) -> dict[str, Any]:
             if proto.layer_check(w, b, info["network_id"]) != check:
                 raise InputError(f"the robot on {plan.port}: the layer read does not match its check value {check:08x}")
             out(f"layer: {total} values, check {check:08x}, |w| <= {np.abs(w).max():.4g}, |b| <= {np.abs(b).max():.4g}")
+            if log:
+                log.note(f"read the output layer: check {check:08x}")
             if plan.read_layer != "-":
                 buf = io.BytesIO()
                 np.savez(buf, w=w.reshape(info["n_actions"], info["features"]), b=b, check=np.uint32(check),
@@ -217,6 +219,12 @@ def run_session(plan: Plan, out=print) -> dict[str, Any]:
         link.listen(0.05)
         seen["bad_frames"] = link.bad_frames
     except BaseException as e:
+        if isinstance(e, KeyboardInterrupt) and plan.stop:   # Ctrl-C: the robot still stops, as asked
+            try:
+                link.command(proto.STOP)
+                e.add_note("the robot was sent stop")
+            except InputError:
+                e.add_note("stop was not acknowledged")
         port.close()
         if log:
             log.writer.close("interrupted" if isinstance(e, KeyboardInterrupt) else "failed", str(e))
@@ -224,7 +232,6 @@ def run_session(plan: Plan, out=print) -> dict[str, Any]:
     port.close()
     if log:
         log.writer.close()
-    if log:
         out(f"wrote {plan.log} ({seen['joints']} joint frames, {seen['decisions']} decisions, "
             f"{seen['lost']} telemetry frames lost, {seen['bad_frames']} garbled)")
     return seen
