@@ -379,7 +379,8 @@ def test_random_streams_under_asan_and_ubsan(firmware_dir, tmp_path):
             noise = f[:int(rng.integers(1, len(f)))] + noise
         stream += noise + L.encode_frame(L.PING, 1000 + k)
     r = subprocess.run([str(exe)], input=bytes(stream), capture_output=True, env=dict(os.environ, **SANITIZER_ENV))
-    assert r.returncode == 0, r.stderr.decode()[-3000:]
+    err = r.stderr.decode()
+    assert r.returncode == 0 and "runtime error" not in err and "Sanitizer" not in err, err[-3000:]
     frames = [f for f in L.FrameDecoder().feed(r.stdout) if isinstance(f, L.Frame)]
     pings = sorted(f.seq for f in frames if f.type == L.INFO)
     assert pings == list(range(1000, 1300))
@@ -429,7 +430,7 @@ def run_console(emulator: Path, args: list[str], speed: float = 20.0) -> subproc
             if emu.poll() is None:
                 emu.kill()
     err = emu.stderr.read().decode()
-    assert emu.returncode == 0, err
+    assert emu.returncode == 0 and "runtime error" not in err and "Sanitizer" not in err, err
     return r
 
 

@@ -76,7 +76,12 @@ int main(int argc, char **argv) {
             for (int i = 0; i < RF_LAGS; i++) p[i] = hostile(0.0f, RF_MAX_DEG);
             for (int i = 0; i < RF_JOINTS; i++) o[i] = hostile(-RF_CPG_OFFSET_MAX_RAD, RF_CPG_OFFSET_MAX_RAD);
             float f = hostile(RF_CPG_FREQUENCY_MIN_HZ, 5.0f);
-            status = rf_cpg_command(c, a, p, f, (next() & 1) ? o : NULL);
+            if (kind < 7) {
+                status = rf_cpg_command(c, a, p, f, (next() & 1) ? o : NULL);
+            } else {   /* the console link's commands: the agent's parameters, then swim or rest */
+                status = rf_set_agent_parameters(c, a, p);
+                if (status == RF_OK) status = rf_cpg_swim(c, (int)(next() & 1));
+            }
         } else if (kind < 10) {
             RfDecision d;
             status = rf_decide(c, hostile(-0.2f, 0.6f), hostile(0.0f, 0.5f), &d);
@@ -124,7 +129,9 @@ int main(int argc, char **argv) {
         rf_q_values(c, NULL, NULL) != RF_BAD_ARGUMENT ||
         rf_learn(c, NULL, 0, 0.0f, NULL, 0, NULL, NULL) != RF_BAD_ARGUMENT ||
         rf_set_output_layer(c, NULL, RF_OUTPUT_WEIGHTS, b, RF_N_ACTIONS, 0u) != RF_BAD_ARGUMENT ||
-        rf_get_output_layer(NULL, w, RF_OUTPUT_WEIGHTS, b, RF_N_ACTIONS, NULL) != RF_BAD_ARGUMENT)
+        rf_get_output_layer(NULL, w, RF_OUTPUT_WEIGHTS, b, RF_N_ACTIONS, NULL) != RF_BAD_ARGUMENT ||
+        rf_set_agent_parameters(c, NULL, b) != RF_BAD_ARGUMENT || rf_cpg_swim(NULL, 1) != RF_BAD_ARGUMENT ||
+        rf_output_layer_check(c, NULL) != RF_BAD_ARGUMENT || rf_init_at_rest(NULL, NULL, NULL) != RF_BAD_ARGUMENT)
         return fail("NULL accepted", calls);
     printf("firmware fuzz OK: seed %s, %ld calls, %ld accepted\n", argv[1], calls, accepted);
     return 0;
