@@ -157,6 +157,8 @@ def run_session(plan: Plan, out=print) -> dict[str, Any]:
     last_seq: dict[int, int] = {}
 
     def on_frame(f, parsed):
+        if log:   # first: what was printed is in the trace
+            log.frame(f, parsed)
         if f.type in (proto.JOINTS_TLM, proto.DECISION):   # the robot numbers each kind: a gap is a lost frame
             if f.type in last_seq:
                 seen["lost"] += (f.seq - last_seq[f.type] - 1) % 0x10000
@@ -168,8 +170,6 @@ def run_session(plan: Plan, out=print) -> dict[str, Any]:
                 f"amplitudes {[round(a, 1) for a in parsed['amplitudes_deg']]} deg")
         elif f.type == proto.JOINTS_TLM:
             seen["joints"] += 1
-        if log:
-            log.frame(f, parsed)
 
     link = ConsoleLink(port, plan.timeout, on_frame, log.bad if log else None, name=f"the robot on {plan.port}")
     try:
