@@ -7,6 +7,8 @@ The library (docs/firmware.md) is made of
 - ``robofish_fw.c``/``.h`` (``firmware/``): the controller: N-CPG tick, Q network, the
   env's observation/action semantics and prior knowledge, the online output-layer update
   and the reset-to-best of `agents.online`;
+- ``rf_link.c``/``.h`` (``firmware/``): the console link, the robot's side of the protocol
+  `robofish console` speaks (docs/console_link.md);
 - ``rf_agent.c``/``.h``, generated here: the Q network's weights as const float arrays,
   the observation normalisation and every setting the Python side uses (online learning,
   revert, task constants, the N-CPG's parameters from its model.toml), and the seed
@@ -37,7 +39,7 @@ from ...task.paper import MAX_DEG, PAPER_AMPLITUDES_DEG, PAPER_PHASE_LAGS_DEG
 from ...scenario.schema import DEFAULT_EVERY, DEFAULT_FIRST_DECISION
 from .example import EXAMPLE_OUTPUTS, example_files
 
-COPIED = ("ncpg_core.h", "ncpg_core.c", "robofish_fw.h", "robofish_fw.c")
+COPIED = ("ncpg_core.h", "ncpg_core.c", "robofish_fw.h", "robofish_fw.c", "rf_link.h", "rf_link.c")
 GENERATED = ("rf_agent.h", "rf_agent.c")
 FIRMWARE_OUTPUTS = COPIED + GENERATED + EXAMPLE_OUTPUTS
 MAX_SEED = 2 ** 32 - 1  # as every --seed of the command line
