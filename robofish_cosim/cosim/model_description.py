@@ -6,10 +6,10 @@ modelDescription.xml, not FMI 2.0 co-simulation, no binary for this platform) ra
 FMUError naming the file and what is wrong.
 
 A file that passed is not read again in this process while it stays the same version
-(`file_version`: the same inode, size, modification and change times): a run reads each of
-its FMUs three times (the scenario's checks, the FMU object, the body's geometry), a test
-session or a process building several systems many more.  The cached description is shared:
-read it, never change it.
+(`file_version`: the same real path, device, inode, size, modification and change times): a
+run asked for each of its FMUs twice (the scenario's checks, then the FMU object), a process
+building several systems (a test session, a comparison, a sweep's memory check) once more
+per system.  The cached description is shared: read it, never change it.
 """
 from __future__ import annotations
 
