@@ -95,7 +95,7 @@ class ScratchFolder:
     holds their summary): in memory (/dev/shm) where there is one, so that the run's
     atomic writes cost no disk syncs; held as the output folder of all of them (locked
     once: a run in a folder this process holds skips the lock, the space reserve and the
-    move to previous/, which cost a 3 s point about a fifth of its time); removed by close()."""
+    move to previous/, which cost a 3 s point about a tenth of its time); removed by close()."""
 
     def __init__(self):
         from ..single_run.run import RUN_OUTPUTS

@@ -206,8 +206,9 @@ class _Run:
         pending = self.outcome.pending
         if pending is not None:
             if isinstance(pending, KeyboardInterrupt) and self.writer is not None and self.writer.path is not None:
-                pending.add_note(f"{self.out / 'summary.json'} ({self.outcome.status}) and "
-                                 f"{self.writer.current_path} hold what was computed")
+                kept = ([f"{self.out / 'summary.json'} ({self.outcome.status})"] if self.summary_file is not None
+                        else []) + [str(self.writer.current_path)]
+                pending.add_note(f"{' and '.join(kept)} hold{'s' if len(kept) == 1 else ''} what was computed")
             raise pending
         paths = ([self.out / "summary.json"] if self.summary_file is not None else []) + \
             [self.out / f for f in summary["files"]]
