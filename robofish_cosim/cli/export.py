@@ -31,7 +31,7 @@ def _export_ssp(args) -> int:
 def _export_firmware(args) -> int:
     from ..experiments.export.firmware import export_firmware
     for p in export_firmware(args.agent, args.out, online_learning=not args.frozen, seed=args.seed,
-                             start=args.start, joint_speed_limit=args.joint_speed_limit):
+                             start=args.start, joint_speed_limit=args.joint_speed_limit, fmu=args.fmu):
         print(f"wrote {p}")
     return 0
 
@@ -49,6 +49,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--joint-speed-limit", type=float, default=None, metavar="RAD_S",
                    help="fastest the joint commands may move, rad/s (default: the standard servo preset's "
                         "no-load speed)")
+    p.add_argument("--fmu", action="store_true", help="also build the firmware as Controller.fmu, an FMI 2.0 "
+                                                      "co-simulation FMU (docs/firmware.md)")
     p.set_defaults(func=_export_firmware)
 
     p = sub.add_parser("export-ssp", help="write a system (the paper's, a configuration's or a scenario's) as an "

@@ -41,7 +41,7 @@ from .example import EXAMPLE_OUTPUTS, example_files
 
 COPIED = ("ncpg_core.h", "ncpg_core.c", "robofish_fw.h", "robofish_fw.c", "rf_link.h", "rf_link.c")
 GENERATED = ("rf_agent.h", "rf_agent.c")
-FIRMWARE_OUTPUTS = COPIED + GENERATED + EXAMPLE_OUTPUTS
+FIRMWARE_OUTPUTS = COPIED + GENERATED + EXAMPLE_OUTPUTS + ("Controller.fmu",)
 MAX_SEED = 2 ** 32 - 1  # as every --seed of the command line
 #: NCPG.fmu variables the firmware takes from model.toml: (C name, variable)
 CPG_PARAMETERS = (("ALPHA", "alpha"), ("COUPLING", "coupling"), ("CF_C0", "cf_c0"), ("CF_C2", "cf_c2"),
@@ -226,8 +226,10 @@ def agent_sources(agent_path: Path, ncpg_dir: Path, online_learning: bool = True
 
 
 def export_firmware(agent: str | Path, out_dir: str | Path, online_learning: bool = True, seed: int = 0,
-                    start: str = "optimised", joint_speed_limit: float | None = None) -> list[Path]:
-    """Write the firmware library for `agent` into `out_dir`; returns the files.  `seed`
+                    start: str = "optimised", joint_speed_limit: float | None = None,
+                    fmu: bool = False) -> list[Path]:
+    """Write the firmware library for `agent` into `out_dir`; returns the files.  `fmu`:
+    also build it as Controller.fmu (experiments/export/fmu.py).  `seed`
     seeds the online minibatch sampling (`robofish adapt --seed`); `start`: see
     `start_parameters`; `joint_speed_limit` (rad/s): the fastest the joint commands may
     move (default: the standard servo's no-load speed, `default_joint_speed_limit`)."""
@@ -252,4 +254,7 @@ def export_firmware(agent: str | Path, out_dir: str | Path, online_learning: boo
         for name, text in generated.items():
             (folder.path / name).parent.mkdir(exist_ok=True)
             files.append(write_text(folder.path / name, text))
+        if fmu:
+            from .fmu import FMU_NAME, build_fmu
+            files.append(build_fmu(folder.path, folder.path / FMU_NAME, agent_path.name, seed))
     return files

@@ -1,0 +1,627 @@
+/* rf_fmu.c: the exported firmware (robofish_fw.h's RfController) as an FMI 2.0
+ * co-simulation FMU, "Controller" (docs/firmware.md, "The firmware as an FMU").
+ *
+ * Inputs: what the robot's firmware reads, the head's forward speed u and lateral velocity
+ * v (m/s, body frame), per communication step.  The FMU averages them itself over each
+ * swimming period (round(1 / (f h)) steps, f the N-CPG's frequency, h the communication
+ * step), as `robofish adapt` measures a period: mean u and max - min of v over the period's
+ * step ends.  The value of an input at doStep(t, h) is the pike's output at t (Gauss-Seidel,
+ * the controller stepped before the pike), so the samples of a period end with the doStep
+ * that starts at the period's end; the decision (rf_decide) is made at the start of that
+ * doStep, before its ticks, in the rhythm of `robofish adapt` (RF_FIRST_DECISION periods,
+ * then every RF_EVERY).  Then h / RF_SERVO_PERIOD_S ticks of rf_cpg_tick (the 1 ms servo
+ * tick), the outputs being the last tick's joint commands.
+ *
+ * The FMU state is the whole controller (N-CPG, weights, replay buffer, Adam, sampler,
+ * best record) and the averaging; serialized with a magic, a format number, the GUID, the
+ * size, and zlib's CRC-32 of all of it, and every field checked before it is taken.
+ * No globals: everything is in the instance the environment's allocator gives. */
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+#include "robofish_fw.h"
+
+#ifndef RF_FMU_GUID
+#error "compile with -DRF_FMU_GUID=\"{...}\" (robofish export-firmware --fmu does)"
+#endif
+
+/* Value references (the exporter's modelDescription.xml lists the same). */
+enum {
+    VR_U = 0, VR_V = 1, VR_THETA = 2, VR_DTHETA = 6, VR_DDTHETA = 10, VR_REWARD = 14, VR_MEAN_U = 15,
+    VR_V_RANGE = 16, VR_AMPLITUDE = 17, VR_LAG = 21, VR_LOSS = 24, N_REAL = 25
+};
+enum { VR_DECISIONS = 0, VR_ACTION = 1, VR_UPDATES = 2, VR_REVERTED = 3, N_INTEGER = 4 };
+
+typedef enum { PHASE_INSTANTIATED, PHASE_INIT, PHASE_STEP, PHASE_TERMINATED, PHASE_ERROR } Phase;
+
+/* Everything the FMU state holds: plain data, no pointers. */
+typedef struct {
+    RfController c;
+    double time, step_size;       /* step_size: the first doStep's h, 0 before it */
+    double u, v;                  /* inputs */
+    double sum_u, v_min, v_max;   /* the period being measured */
+    double mean_u_last, v_range_last;  /* what the last decision was given */
+    int32_t samples, period_steps, steps, periods, decisions, ticks_per_step;
+    float theta[RF_JOINTS], dtheta[RF_JOINTS], ddtheta[RF_JOINTS];
+    RfDecision last;              /* the last decision (zero before the first) */
+    int32_t last_action;          /* its action, RF_ACTION_REVERT for a revert, -2 before any */
+} SimState;
+
+typedef struct {
+    fmi2CallbackFunctions cb;
+    char *name;
+    int logging;
+    Phase phase;
+    SimState s;
+} Instance;
+
+#define STATE_MAGIC "RFFMUST1"
+#define STATE_FORMAT 1u
+#define GUID_BYTES 64u
+#define HEADER_BYTES (8u + 4u + 4u + GUID_BYTES)
+#define SERIAL_BYTES (HEADER_BYTES + sizeof(SimState) + 4u)
+
+static void logf_(const Instance *in, fmi2Status st, const char *msg) {
+    if (in == NULL || in->cb.logger == NULL) return;
+    if (st == fmi2OK && !in->logging) return;
+    in->cb.logger(in->cb.componentEnvironment, in->name ? in->name : "Controller", st,
+                  st == fmi2OK ? "logAll" : "logStatusError", "%s", msg);
+}
+
+static fmi2Status fail(Instance *in, const char *msg) {
+    logf_(in, fmi2Error, msg);
+    return fmi2Error;
+}
+
+/* The instance, or NULL if c is NULL or in the error phase.  `allowed`: bit mask of phases. */
+static Instance *check(fmi2Component c, unsigned allowed, const char *fn) {
+    Instance *in = (Instance *)c;
+    if (in == NULL) return NULL;
+    if (!(allowed & (1u << in->phase))) {
+        char msg[160];
+        snprintf(msg, sizeof msg, "%s: not allowed in this state (phase %d)", fn, (int)in->phase);
+        logf_(in, fmi2Error, msg);
+        return NULL;
+    }
+    return in;
+}
+#define ANY ((1u << PHASE_INSTANTIATED) | (1u << PHASE_INIT) | (1u << PHASE_STEP) | (1u << PHASE_TERMINATED))
+#define RUNNING ((1u << PHASE_INSTANTIATED) | (1u << PHASE_INIT) | (1u << PHASE_STEP))
+
+static void refresh_outputs(SimState *s) {
+    NcpgOutputs o;
+    ncpg_outputs(&s->c.cpg, &s->c.cpg_settings, &s->c.cpg_params, &o);
+    for (int i = 0; i < RF_JOINTS; i++) s->ddtheta[i] = o.ddtheta[i];
+}
+
+static int reset_state(SimState *s) {
+    memset(s, 0, sizeof *s);
+    if (rf_init(&s->c, NULL, NULL) != RF_OK) return 0;
+    NcpgOutputs o;
+    ncpg_outputs(&s->c.cpg, &s->c.cpg_settings, &s->c.cpg_params, &o);
+    for (int i = 0; i < RF_JOINTS; i++) {
+        s->theta[i] = s->c.theta[i];
+        s->dtheta[i] = o.dtheta[i];
+        s->ddtheta[i] = o.ddtheta[i];
+    }
+    s->last_action = -2;
+    for (int i = 0; i < RF_JOINTS; i++) s->last.amplitudes_deg[i] = s->c.amplitudes_deg[i];
+    for (int i = 0; i < RF_LAGS; i++) s->last.lags_deg[i] = s->c.lags_deg[i];
+    return 1;
+}
+
+fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String location,
+                              const fmi2CallbackFunctions *cb, fmi2Boolean visible, fmi2Boolean logging) {
+    (void)location;
+    (void)visible;
+    if (cb == NULL || cb->allocateMemory == NULL || cb->freeMemory == NULL) return NULL;
+    if (name == NULL || name[0] == '\0' || strlen(name) > 1024) return NULL;
+    if (type != fmi2CoSimulation || guid == NULL || strcmp(guid, RF_FMU_GUID) != 0) {
+        if (cb->logger) cb->logger(cb->componentEnvironment, name, fmi2Error, "logStatusError",
+                                   "fmi2Instantiate: %s", type != fmi2CoSimulation ? "only co-simulation"
+                                   : "the GUID is not this FMU's");
+        return NULL;
+    }
+    Instance *in = (Instance *)cb->allocateMemory(1, sizeof(Instance));
+    if (in == NULL) return NULL;
+    memset(in, 0, sizeof *in);
+    in->cb = *cb;
+    size_t n = strlen(name) + 1;
+    in->name = (char *)cb->allocateMemory(n, 1);
+    if (in->name == NULL) {
+        cb->freeMemory(in);
+        return NULL;
+    }
+    memcpy(in->name, name, n);
+    in->logging = logging != fmi2False;
+    if (!reset_state(&in->s)) {
+        logf_(in, fmi2Error, "fmi2Instantiate: rf_init refused the exported start parameters");
+        cb->freeMemory(in->name);
+        cb->freeMemory(in);
+        return NULL;
+    }
+    in->phase = PHASE_INSTANTIATED;
+    return in;
+}
+
+void fmi2FreeInstance(fmi2Component c) {
+    Instance *in = (Instance *)c;
+    if (in == NULL) return;
+    fmi2CallbackFreeMemory release = in->cb.freeMemory;
+    release(in->name);
+    memset(in, 0, sizeof *in);
+    release(in);
+}
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[]) {
+    Instance *in = check(c, ANY, "fmi2SetDebugLogging");
+    if (in == NULL) return fmi2Error;
+    if (n > 0 && cats == NULL) return fail(in, "fmi2SetDebugLogging: categories NULL");
+    in->logging = on != fmi2False;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tol_defined, fmi2Real tol, fmi2Real start,
+                               fmi2Boolean stop_defined, fmi2Real stop) {
+    (void)tol_defined;
+    (void)tol;
+    Instance *in = check(c, 1u << PHASE_INSTANTIATED, "fmi2SetupExperiment");
+    if (in == NULL) return fmi2Error;
+    if (!isfinite(start) || (stop_defined && !(isfinite(stop) && stop >= start)))
+        return fail(in, "fmi2SetupExperiment: start and stop time must be finite, stop >= start");
+    in->s.time = start;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+    Instance *in = check(c, 1u << PHASE_INSTANTIATED, "fmi2EnterInitializationMode");
+    if (in == NULL) return fmi2Error;
+    in->phase = PHASE_INIT;
+    return fmi2OK;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+    Instance *in = check(c, 1u << PHASE_INIT, "fmi2ExitInitializationMode");
+    if (in == NULL) return fmi2Error;
+    in->phase = PHASE_STEP;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Terminate(fmi2Component c) {
+    Instance *in = check(c, (1u << PHASE_STEP) | (1u << PHASE_INIT), "fmi2Terminate");
+    if (in == NULL) return fmi2Error;
+    in->phase = PHASE_TERMINATED;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Reset(fmi2Component c) {
+    Instance *in = (Instance *)c;
+    if (in == NULL) return fmi2Error;
+    double t = 0.0;
+    if (!reset_state(&in->s)) return fail(in, "fmi2Reset: rf_init failed");
+    in->s.time = t;
+    in->phase = PHASE_INSTANTIATED;
+    return fmi2OK;
+}
+
+static double real_value(const SimState *s, fmi2ValueReference vr) {
+    switch (vr) {
+    case VR_U: return s->u;
+    case VR_V: return s->v;
+    case VR_REWARD: return (double)s->last.reward;
+    case VR_MEAN_U: return s->mean_u_last;
+    case VR_V_RANGE: return s->v_range_last;
+    case VR_LOSS: return (double)s->last.loss;
+    default: break;
+    }
+    if (vr >= VR_THETA && vr < VR_THETA + 4) return (double)s->theta[vr - VR_THETA];
+    if (vr >= VR_DTHETA && vr < VR_DTHETA + 4) return (double)s->dtheta[vr - VR_DTHETA];
+    if (vr >= VR_DDTHETA && vr < VR_DDTHETA + 4) return (double)s->ddtheta[vr - VR_DDTHETA];
+    if (vr >= VR_AMPLITUDE && vr < VR_AMPLITUDE + 4) return (double)s->c.amplitudes_deg[vr - VR_AMPLITUDE];
+    return (double)s->c.lags_deg[vr - VR_LAG];
+}
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[]) {
+    Instance *in = check(c, ANY, "fmi2GetReal");
+    if (in == NULL) return fmi2Error;
+    if (n > 0 && (vr == NULL || value == NULL)) return fail(in, "fmi2GetReal: NULL array");
+    for (size_t i = 0; i < n; i++)
+        if (vr[i] >= N_REAL) return fail(in, "fmi2GetReal: unknown value reference");
+    for (size_t i = 0; i < n; i++) value[i] = real_value(&in->s, vr[i]);
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer value[]) {
+    Instance *in = check(c, ANY, "fmi2GetInteger");
+    if (in == NULL) return fmi2Error;
+    if (n > 0 && (vr == NULL || value == NULL)) return fail(in, "fmi2GetInteger: NULL array");
+    for (size_t i = 0; i < n; i++)
+        if (vr[i] >= N_INTEGER) return fail(in, "fmi2GetInteger: unknown value reference");
+    for (size_t i = 0; i < n; i++) {
+        const SimState *s = &in->s;
+        value[i] = vr[i] == VR_DECISIONS ? s->decisions : vr[i] == VR_ACTION ? s->last_action
+                 : vr[i] == VR_UPDATES ? s->c.learner.updates : s->last.reverted;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean value[]) {
+    (void)vr;
+    (void)value;
+    Instance *in = check(c, ANY, "fmi2GetBoolean");
+    if (in == NULL) return fmi2Error;
+    return n == 0 ? fmi2OK : fail(in, "fmi2GetBoolean: the FMU has no Boolean variables");
+}
+
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String value[]) {
+    (void)vr;
+    (void)value;
+    Instance *in = check(c, ANY, "fmi2GetString");
+    if (in == NULL) return fmi2Error;
+    return n == 0 ? fmi2OK : fail(in, "fmi2GetString: the FMU has no String variables");
+}
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real value[]) {
+    Instance *in = check(c, RUNNING, "fmi2SetReal");
+    if (in == NULL) return fmi2Error;
+    if (n > 0 && (vr == NULL || value == NULL)) return fail(in, "fmi2SetReal: NULL array");
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] != VR_U && vr[i] != VR_V) return fail(in, "fmi2SetReal: only the inputs u and v can be set");
+        if (!isfinite(value[i]) || fabs(value[i]) > (double)RF_MAX_SPEED_M_S)
+            return fail(in, "fmi2SetReal: u and v must be finite and within +-RF_MAX_SPEED_M_S (10 m/s)");
+    }
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] == VR_U) in->s.u = value[i];
+        else in->s.v = value[i];
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer value[]) {
+    (void)vr;
+    (void)value;
+    Instance *in = check(c, RUNNING, "fmi2SetInteger");
+    if (in == NULL) return fmi2Error;
+    return n == 0 ? fmi2OK : fail(in, "fmi2SetInteger: the Integer variables are outputs");
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean value[]) {
+    (void)vr;
+    (void)value;
+    Instance *in = check(c, RUNNING, "fmi2SetBoolean");
+    if (in == NULL) return fmi2Error;
+    return n == 0 ? fmi2OK : fail(in, "fmi2SetBoolean: the FMU has no Boolean variables");
+}
+
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String value[]) {
+    (void)vr;
+    (void)value;
+    Instance *in = check(c, RUNNING, "fmi2SetString");
+    if (in == NULL) return fmi2Error;
+    return n == 0 ? fmi2OK : fail(in, "fmi2SetString: the FMU has no String variables");
+}
+
+/* One measured period is complete: count it and decide in the rhythm of `robofish adapt`. */
+static fmi2Status end_period(Instance *in) {
+    SimState *s = &in->s;
+    s->periods++;
+    float mean_u = (float)(s->sum_u / (double)s->samples), v_range = (float)(s->v_max - s->v_min);
+    s->samples = 0;
+    if (s->periods < RF_FIRST_DECISION || (s->periods - RF_FIRST_DECISION) % RF_EVERY) return fmi2OK;
+    RfDecision d;
+    RfStatus st = rf_decide(&s->c, mean_u, v_range, &d);
+    if (st == RF_BAD_ARGUMENT) return fail(in, "fmi2DoStep: rf_decide refused the period's measurement");
+    s->last = d;
+    s->decisions++;
+    s->mean_u_last = (double)mean_u;
+    s->v_range_last = (double)v_range;
+    s->last_action = d.reverted ? RF_ACTION_REVERT : d.greedy_action;
+    if (st == RF_NOT_FINITE) logf_(in, fmi2Warning, "fmi2DoStep: a Q value is not finite: parameters kept");
+    return st == RF_NOT_FINITE ? fmi2Warning : fmi2OK;
+}
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_prior) {
+    (void)no_prior;
+    Instance *in = check(c, 1u << PHASE_STEP, "fmi2DoStep");
+    if (in == NULL) return fmi2Error;
+    SimState *s = &in->s;
+    if (!isfinite(t) || !isfinite(h) || h <= 0.0) return fail(in, "fmi2DoStep: t and h must be finite, h > 0");
+    if (fabs(t - s->time) > 1e-9 * (1.0 + fabs(t))) return fail(in, "fmi2DoStep: t is not the FMU's time");
+    double dt = (double)RF_SERVO_PERIOD_S + (double)RF_SERVO_PERIOD_LO_S;
+    double k = floor(h / dt + 0.5);
+    if (k < 1.0 || k > 1e6 || fabs(k * dt - h) > 1e-9 * h)
+        return fail(in, "fmi2DoStep: h must be a whole number of servo periods (1 ms), at most 1e6 of them");
+    if (s->step_size == 0.0) {
+        s->step_size = h;
+        s->ticks_per_step = (int32_t)k;
+        double f = (double)s->c.cpg_settings.frequency;
+        double p = floor(1.0 / f / h + 0.5);
+        s->period_steps = p < 1.0 ? 1 : p > 1e9 ? 1000000000 : (int32_t)p;
+    } else if (fabs(h - s->step_size) > 1e-12 * h) {
+        return fail(in, "fmi2DoStep: h must stay the first step's (the period is counted in steps)");
+    }
+    fmi2Status status = fmi2OK;
+    if (s->steps > 0) {  /* u, v: the pike at t, the end of the previous step */
+        if (s->samples == 0) s->sum_u = 0.0, s->v_min = s->v_max = s->v;
+        s->sum_u += s->u;
+        if (s->v < s->v_min) s->v_min = s->v;
+        if (s->v > s->v_max) s->v_max = s->v;
+        s->samples++;
+        if (s->samples >= s->period_steps) status = end_period(in);
+        if (status == fmi2Error) return status;
+    }
+    SimState before = *s;
+    for (int32_t i = 0; i < s->ticks_per_step; i++) {
+        float dth[RF_JOINTS];
+        if (rf_cpg_tick(&s->c, s->theta, dth) != RF_OK) {
+            *s = before;
+            in->phase = PHASE_ERROR;
+            return fail(in, "fmi2DoStep: the N-CPG diverged");
+        }
+        for (int j = 0; j < RF_JOINTS; j++) s->dtheta[j] = dth[j];
+    }
+    refresh_outputs(s);
+    s->steps++;
+    s->time = t + h;
+    return status;
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c) {
+    Instance *in = check(c, 1u << PHASE_STEP, "fmi2CancelStep");
+    if (in == NULL) return fmi2Error;
+    return fail(in, "fmi2CancelStep: doStep is synchronous, nothing to cancel");
+}
+
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                       const fmi2Integer order[], const fmi2Real value[]) {
+    (void)vr;
+    (void)order;
+    (void)value;
+    Instance *in = check(c, RUNNING, "fmi2SetRealInputDerivatives");
+    if (in == NULL) return fmi2Error;
+    return n == 0 ? fmi2OK : fail(in, "fmi2SetRealInputDerivatives: canInterpolateInputs is false");
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                        const fmi2Integer order[], fmi2Real value[]) {
+    (void)vr;
+    (void)order;
+    (void)value;
+    Instance *in = check(c, ANY, "fmi2GetRealOutputDerivatives");
+    if (in == NULL) return fmi2Error;
+    return n == 0 ? fmi2OK : fail(in, "fmi2GetRealOutputDerivatives: maxOutputDerivativeOrder is 0");
+}
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v) {
+    Instance *in = check(c, ANY, "fmi2GetStatus");
+    if (in == NULL) return fmi2Error;
+    if (v == NULL || k != fmi2DoStepStatus) return fail(in, "fmi2GetStatus: only fmi2DoStepStatus, non-NULL");
+    *v = fmi2OK;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v) {
+    Instance *in = check(c, ANY, "fmi2GetRealStatus");
+    if (in == NULL) return fmi2Error;
+    if (v == NULL || k != fmi2LastSuccessfulTime) return fail(in, "fmi2GetRealStatus: only fmi2LastSuccessfulTime");
+    *v = in->s.time;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v) {
+    (void)k;
+    (void)v;
+    Instance *in = check(c, ANY, "fmi2GetIntegerStatus");
+    return in == NULL ? fmi2Error : fail(in, "fmi2GetIntegerStatus: no integer status");
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v) {
+    Instance *in = check(c, ANY, "fmi2GetBooleanStatus");
+    if (in == NULL) return fmi2Error;
+    if (v == NULL || k != fmi2Terminated) return fail(in, "fmi2GetBooleanStatus: only fmi2Terminated");
+    *v = fmi2False;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v) {
+    (void)k;
+    (void)v;
+    Instance *in = check(c, ANY, "fmi2GetStringStatus");
+    return in == NULL ? fmi2Error : fail(in, "fmi2GetStringStatus: no string status");
+}
+
+/* ---- FMU state ---------------------------------------------------------------------- */
+
+static int finite_all(const float *v, size_t n) {
+    for (size_t i = 0; i < n; i++)
+        if (!isfinite(v[i])) return 0;
+    return 1;
+}
+
+static int in_space(const float *obs) {
+    for (int i = 0; i < RF_OBS_DIM; i++)
+        if (!(obs[i] >= rf_obs_low[i] && obs[i] <= rf_obs_high[i])) return 0;
+    return 1;
+}
+
+/* NULL if `s` is a state this FMU can leave behind, else what is wrong with it. */
+static const char *state_problem(const SimState *s) {
+    const RfController *c = &s->c;
+    const RfLearner *l = &c->learner;
+    if (!isfinite(s->time) || !(s->step_size >= 0.0) || !isfinite(s->step_size)) return "time or step size";
+    if (!isfinite(s->u) || !isfinite(s->v) || fabs(s->u) > (double)RF_MAX_SPEED_M_S ||
+        fabs(s->v) > (double)RF_MAX_SPEED_M_S) return "inputs";
+    if (s->step_size == 0.0 ? (s->period_steps != 0 || s->ticks_per_step != 0 || s->steps != 0)
+                            : (s->period_steps < 1 || s->ticks_per_step < 1 || s->ticks_per_step > 1000000))
+        return "step counts";
+    if (s->samples < 0 || (s->step_size > 0.0 && s->samples >= s->period_steps) || s->steps < 0 ||
+        s->periods < 0 || s->decisions < 0 || s->decisions > s->periods) return "period counters";
+    if (!isfinite(s->sum_u) || !isfinite(s->v_min) || !isfinite(s->v_max) || s->v_min > s->v_max ||
+        !isfinite(s->mean_u_last) || !isfinite(s->v_range_last)) return "period measurement";
+    if (s->last_action < -2 || s->last_action >= RF_N_ACTIONS) return "last action";
+    if (!finite_all(s->theta, RF_JOINTS) || !finite_all(s->dtheta, RF_JOINTS) || !finite_all(s->ddtheta, RF_JOINTS))
+        return "joint outputs";
+    for (int i = 0; i < RF_JOINTS; i++)
+        if (fabsf(s->theta[i]) > RF_JOINT_LIMIT_RAD || fabsf(c->theta[i]) > RF_JOINT_LIMIT_RAD) return "joint angles";
+    /* the controller: the agent's parameters within the prior knowledge, and the N-CPG */
+    float amps[RF_JOINTS], lags[RF_LAGS];
+    rf_agent_parameters(c, amps, lags);
+    for (int i = 0; i < RF_JOINTS; i++)
+        if (!(amps[i] >= 0.0f && amps[i] <= RF_MAX_DEG) || (i > 0 && amps[i] < amps[i - 1])) return "agent amplitudes";
+    for (int i = 0; i < RF_LAGS; i++)
+        if (!(lags[i] >= 0.0f && lags[i] <= RF_MAX_DEG)) return "agent phase lags";
+    if (c->command_ready != 0 && c->command_ready != 1) return "command hand-over flag";
+    const NcpgSettings *cs[2] = {&c->cpg_settings, &c->next_settings};
+    for (int k = 0; k < 2; k++) {
+        if (!(cs[k]->frequency >= RF_CPG_FREQUENCY_MIN_HZ && cs[k]->frequency <= RF_CPG_FREQUENCY_MAX_HZ) ||
+            !ncpg_settings_stable(cs[k])) return "N-CPG settings";
+        for (int i = 0; i < RF_JOINTS; i++)
+            if (!(cs[k]->amplitude[i] >= 0.0f && cs[k]->amplitude[i] <= RF_MAX_DEG * 0.017453293f * 1.0001f) ||
+                !(fabsf(cs[k]->offset[i]) <= RF_CPG_OFFSET_MAX_RAD)) return "N-CPG command";
+    }
+    /* the derived parameters must be those of the settings */
+    NcpgParams p;
+    ncpg_params(&c->cpg_settings, &p);
+    if (memcmp(&p, &c->cpg_params, sizeof p) != 0) return "N-CPG derived parameters";
+    float amax[RF_JOINTS];
+    for (int i = 0; i < RF_JOINTS; i++) amax[i] = RF_MAX_DEG * 0.017453293f * 1.0001f;
+    const char *why = ncpg_state_problem(&c->cpg, amax);
+    if (why != NULL) return why;
+    /* the learner */
+    if (l->size < 0 || l->size > RF_BUFFER_SIZE || l->pos < 0 || l->pos >= RF_BUFFER_SIZE ||
+        (l->size < RF_BUFFER_SIZE && l->pos != l->size) || l->updates < 0) return "replay buffer counters";
+    for (int32_t i = 0; i < l->size; i++)
+        if (!in_space(l->obs[i]) || !in_space(l->next_obs[i]) || l->action[i] < 0 || l->action[i] >= RF_N_ACTIONS ||
+            !isfinite(l->reward[i]) || (l->done[i] != 0.0f && l->done[i] != 1.0f)) return "replay buffer entry";
+    const size_t nw = (size_t)RF_N_ACTIONS * RF_FEATURES;
+    if (!finite_all(&l->w[0][0], nw) || !finite_all(l->b, RF_N_ACTIONS) || !finite_all(&l->tw[0][0], nw) ||
+        !finite_all(l->tb, RF_N_ACTIONS) || !finite_all(&l->mw[0][0], nw) || !finite_all(l->mb, RF_N_ACTIONS) ||
+        !finite_all(&l->vw[0][0], nw) || !finite_all(l->vb, RF_N_ACTIONS)) return "output layer or Adam moments";
+    for (size_t i = 0; i < nw; i++)
+        if ((&l->vw[0][0])[i] < 0.0f) return "Adam second moments";
+    if (!(l->beta1_t >= 0.0f && l->beta1_t <= 1.0f && l->beta2_t >= 0.0f && l->beta2_t <= 1.0f)) return "Adam beta^t";
+    if (l->rng.has_uint32 != 0 && l->rng.has_uint32 != 1) return "sampler state";
+    if ((l->rng.inc_lo & 1u) == 0u) return "sampler increment (must be odd)";
+    /* the best record and the last decision */
+    const RfBestRecord *r = &c->record;
+    if (r->count < 0 || r->count > RF_REVERT_MEMORY + 1 || r->decisions < 0) return "best record counters";
+    for (int32_t i = 0; i < r->count; i++)
+        if (!finite_all(r->params[i], RF_PARAMS) || !isfinite(r->reward[i]) || r->decision[i] < 0 ||
+            r->decision[i] > r->decisions) return "best record entry";
+    if (!in_space(c->last_obs) && c->last_action >= 0) return "last observation";
+    if (c->last_action < -1 || c->last_action >= RF_N_ACTIONS) return "last action of the learner";
+    if (c->online_learning != 0 && c->online_learning != 1) return "online learning flag";
+    if (!finite_all(&s->last.reward, sizeof s->last / sizeof(float))) return "last decision";
+    return NULL;
+}
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
+    Instance *in = check(c, ANY, "fmi2GetFMUstate");
+    if (in == NULL) return fmi2Error;
+    if (state == NULL) return fail(in, "fmi2GetFMUstate: state NULL");
+    SimState *copy = (SimState *)(*state != NULL ? *state : in->cb.allocateMemory(1, sizeof(SimState)));
+    if (copy == NULL) return fail(in, "fmi2GetFMUstate: out of memory");
+    *copy = in->s;
+    *state = copy;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
+    Instance *in = check(c, RUNNING, "fmi2SetFMUstate");
+    if (in == NULL) return fmi2Error;
+    if (state == NULL) return fail(in, "fmi2SetFMUstate: state NULL");
+    const char *why = state_problem((const SimState *)state);
+    if (why != NULL) {
+        char msg[200];
+        snprintf(msg, sizeof msg, "fmi2SetFMUstate: refused, bad %s", why);
+        return fail(in, msg);
+    }
+    in->s = *(const SimState *)state;
+    return fmi2OK;
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
+    Instance *in = check(c, ANY, "fmi2FreeFMUstate");
+    if (in == NULL) return fmi2Error;
+    if (state == NULL) return fail(in, "fmi2FreeFMUstate: state NULL");
+    in->cb.freeMemory(*state);
+    *state = NULL;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
+    Instance *in = check(c, ANY, "fmi2SerializedFMUstateSize");
+    if (in == NULL) return fmi2Error;
+    if (state == NULL || size == NULL) return fail(in, "fmi2SerializedFMUstateSize: NULL argument");
+    *size = SERIAL_BYTES;
+    return fmi2OK;
+}
+
+static void put_u32(unsigned char *p, uint32_t v) {
+    for (int i = 0; i < 4; i++) p[i] = (unsigned char)(v >> (8 * i));
+}
+
+static uint32_t get_u32(const unsigned char *p) {
+    return (uint32_t)p[0] | (uint32_t)p[1] << 8 | (uint32_t)p[2] << 16 | (uint32_t)p[3] << 24;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[], size_t size) {
+    Instance *in = check(c, ANY, "fmi2SerializeFMUstate");
+    if (in == NULL) return fmi2Error;
+    if (state == NULL || bytes == NULL) return fail(in, "fmi2SerializeFMUstate: NULL argument");
+    if (size != SERIAL_BYTES) return fail(in, "fmi2SerializeFMUstate: size is not fmi2SerializedFMUstateSize's");
+    unsigned char *p = (unsigned char *)bytes;
+    memset(p, 0, SERIAL_BYTES);
+    memcpy(p, STATE_MAGIC, 8);
+    put_u32(p + 8, STATE_FORMAT);
+    put_u32(p + 12, (uint32_t)sizeof(SimState));
+    strncpy((char *)p + 16, RF_FMU_GUID, GUID_BYTES - 1);
+    memcpy(p + HEADER_BYTES, state, sizeof(SimState));
+    put_u32(p + HEADER_BYTES + sizeof(SimState), rf_crc32(0u, p, HEADER_BYTES + sizeof(SimState)));
+    return fmi2OK;
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *state) {
+    Instance *in = check(c, ANY, "fmi2DeSerializeFMUstate");
+    if (in == NULL) return fmi2Error;
+    if (bytes == NULL || state == NULL) return fail(in, "fmi2DeSerializeFMUstate: NULL argument");
+    const unsigned char *p = (const unsigned char *)bytes;
+    char guid[GUID_BYTES] = {0};
+    strncpy(guid, RF_FMU_GUID, GUID_BYTES - 1);
+    if (size != SERIAL_BYTES) return fail(in, "fmi2DeSerializeFMUstate: refused, wrong size");
+    if (memcmp(p, STATE_MAGIC, 8) != 0 || get_u32(p + 8) != STATE_FORMAT || get_u32(p + 12) != sizeof(SimState))
+        return fail(in, "fmi2DeSerializeFMUstate: refused, not a state of this format");
+    if (memcmp(p + 16, guid, GUID_BYTES) != 0) return fail(in, "fmi2DeSerializeFMUstate: refused, another FMU's state");
+    if (get_u32(p + HEADER_BYTES + sizeof(SimState)) != rf_crc32(0u, p, HEADER_BYTES + sizeof(SimState)))
+        return fail(in, "fmi2DeSerializeFMUstate: refused, wrong checksum");
+    SimState tmp;
+    memcpy(&tmp, p + HEADER_BYTES, sizeof tmp);
+    const char *why = state_problem(&tmp);
+    if (why != NULL) {
+        char msg[200];
+        snprintf(msg, sizeof msg, "fmi2DeSerializeFMUstate: refused, bad %s", why);
+        return fail(in, msg);
+    }
+    SimState *copy = (SimState *)(*state != NULL ? *state : in->cb.allocateMemory(1, sizeof(SimState)));
+    if (copy == NULL) return fail(in, "fmi2DeSerializeFMUstate: out of memory");
+    *copy = tmp;
+    *state = copy;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
+                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]) {
+    (void)u;
+    (void)nu;
+    (void)z;
+    (void)nz;
+    (void)dv;
+    (void)dz;
+    Instance *in = check(c, ANY, "fmi2GetDirectionalDerivative");
+    return in == NULL ? fmi2Error : fail(in, "fmi2GetDirectionalDerivative: not provided");
+}

@@ -1,0 +1,146 @@
+"""`robofish export-firmware --fmu`: the exported firmware built as an FMI 2.0 co-simulation FMU.
+
+The FMU, Controller.fmu, is the firmware library's own C files (robofish_fw.c,
+ncpg_core.c, the generated rf_agent.c: float32, the agent's weights) and the FMI wrapper
+``firmware/fmu/rf_fmu.c``, compiled with gcc against the FMI 2.0 headers fmpy ships, with a
+generated modelDescription.xml, zipped and checked with ``fmpy.validation.validate_fmu``
+(docs/firmware.md, "The firmware as an FMU").  Its inputs are the head's forward speed u
+and lateral velocity v, per step (the FMU averages them over each swimming period
+itself); its outputs the joint commands and the last decision; its FMU state the whole
+controller.
+"""
+from __future__ import annotations
+
+import hashlib
+import subprocess
+import tempfile
+import uuid
+import zipfile
+from pathlib import Path
+from xml.sax.saxutils import escape
+
+from ...errors import InputError
+
+MODEL_NAME = "Controller"
+FMU_NAME = f"{MODEL_NAME}.fmu"
+C_SOURCES = ("robofish_fw.c", "ncpg_core.c", "rf_agent.c")
+WRAPPER = "rf_fmu.c"
+CFLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-Wconversion",
+          "-DNCPG_FLOAT=1", "-fPIC", "-shared", "-fvisibility=default"]
+J = range(1, 5)
+#: (name, value reference, causality, unit, description) of the Real variables; rf_fmu.c's VR_*
+REALS = ([("u", 0, "input", "m/s", "forward speed of the head (body frame), the pike's u"),
+          ("v", 1, "input", "m/s", "lateral velocity of the head (body frame), the pike's v")]
+         + [(f"theta[{i}]", 1 + i, "output", "rad", f"joint {i} angle command") for i in J]
+         + [(f"dtheta[{i}]", 5 + i, "output", "rad/s", f"joint {i} rate") for i in J]
+         + [(f"ddtheta[{i}]", 9 + i, "output", "rad/s2", f"joint {i} acceleration (the N-CPG's)") for i in J]
+         + [("reward", 14, "output", "1", "reward of the period the last decision measured (eq. 14)"),
+            ("mean_u", 15, "output", "m/s", "mean forward speed the last decision was given"),
+            ("v_range", 16, "output", "m/s", "lateral velocity range the last decision was given")]
+         + [(f"amplitude_deg[{i}]", 16 + i, "output", "deg", f"agent's amplitude {i}") for i in J]
+         + [(f"phase_lag_deg[{i}]", 20 + i, "output", "deg", f"agent's phase lag {i}") for i in range(1, 4)]
+         + [("loss", 24, "output", "1", "mean TD loss of the last decision's online updates")])
+#: (name, value reference, description) of the Integer outputs; rf_fmu.c's VR_*
+INTEGERS = [("decisions", 0, "decisions made so far"),
+            ("action", 1, "the last decision's action (0..14), -1 a revert to the best, -2 none yet"),
+            ("online_updates", 2, "online gradient steps so far"),
+            ("reverted", 3, "1: the last decision was a revert to the best parameters")]
+
+
+def wrapper_source() -> Path:
+    from ...paths import source_checkout
+    root = source_checkout()
+    p = None if root is None else root / "firmware" / "fmu" / WRAPPER
+    if p is None or not p.is_file():
+        raise InputError(f"export-firmware --fmu needs a source checkout (firmware/fmu/{WRAPPER})")
+    return p
+
+
+def fmi_headers() -> Path:
+    import fmpy
+    d = Path(fmpy.__file__).parent / "c-code"
+    if not (d / "fmi2Functions.h").is_file():
+        raise InputError(f"the installed fmpy ({fmpy.__file__}) ships no FMI 2.0 headers in {d}")
+    return d
+
+
+def guid_of(files: list[Path]) -> str:
+    """A GUID that is a hash of every file the FMU is made of (a state saved by one build
+    is refused by another)."""
+    h = hashlib.sha256()
+    for f in sorted(files, key=lambda p: p.name):
+        h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
+    return "{" + str(uuid.UUID(bytes=h.digest()[:16])) + "}"
+
+
+def model_description(guid: str, agent: str, seed: int, step: float = 0.01) -> str:
+    rows = []
+    for name, vr, causality, unit, doc in REALS:
+        start = ' start="0"' if causality == "input" else ""
+        var = "continuous" if causality == "input" or name.startswith(("theta", "dtheta", "ddtheta")) else "discrete"
+        rows.append(f'    <ScalarVariable name="{name}" valueReference="{vr}" causality="{causality}" '
+                    f'variability="{var}" description="{escape(doc)}"><Real unit="{unit}"{start}/></ScalarVariable>')
+    for name, vr, doc in INTEGERS:
+        rows.append(f'    <ScalarVariable name="{name}" valueReference="{vr}" causality="output" '
+                    f'variability="discrete" description="{escape(doc)}"><Integer/></ScalarVariable>')
+    outputs = [i + 1 for i, r in enumerate(REALS) if r[2] == "output"] + \
+        [len(REALS) + i + 1 for i in range(len(INTEGERS))]
+    units = sorted({r[3] for r in REALS})
+    unit_defs = "\n".join(f'    <Unit name="{u}"/>' for u in units)
+    out_rows = "\n".join(f'      <Unknown index="{i}" dependencies=""/>' for i in outputs)
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName="{MODEL_NAME}" guid="{guid}"
+  description="{escape(f'robofish firmware (N-CPG and the agent {agent}, online seed {seed}), float32, as an FMU')}"
+  generationTool="robofish export-firmware --fmu" variableNamingConvention="structured" numberOfEventIndicators="0">
+  <CoSimulation modelIdentifier="{MODEL_NAME}" canHandleVariableCommunicationStepSize="false"
+    canGetAndSetFMUstate="true" canSerializeFMUstate="true" canNotUseMemoryManagementFunctions="true"
+    canInterpolateInputs="false" maxOutputDerivativeOrder="0"/>
+  <UnitDefinitions>
+{unit_defs}
+  </UnitDefinitions>
+  <DefaultExperiment startTime="0" stopTime="10" stepSize="{step:g}"/>
+  <ModelVariables>
+{chr(10).join(rows)}
+  </ModelVariables>
+  <ModelStructure>
+    <Outputs>
+{out_rows}
+    </Outputs>
+    <InitialUnknowns>
+{out_rows}
+    </InitialUnknowns>
+  </ModelStructure>
+</fmiModelDescription>
+"""
+
+
+def build_fmu(firmware_dir: Path, out: Path, agent: str, seed: int) -> Path:
+    """Compile the firmware library in `firmware_dir` (export_firmware's output) with the
+    FMI wrapper into `out` (a .fmu), validate it with fmpy; returns `out`."""
+    import fmpy.validation
+    wrapper = wrapper_source()
+    srcs = [firmware_dir / n for n in C_SOURCES]
+    headers = [firmware_dir / n for n in ("robofish_fw.h", "ncpg_core.h", "rf_agent.h")]
+    guid = guid_of([wrapper, *srcs, *headers])
+    with tempfile.TemporaryDirectory(prefix="rf_fmu_") as tmp:
+        lib = Path(tmp) / f"{MODEL_NAME}.so"
+        cmd = ["gcc", *CFLAGS, f"-I{fmi_headers()}", f"-I{firmware_dir}", f'-DRF_FMU_GUID="{guid}"',
+               str(wrapper), *map(str, srcs), "-lm", "-o", str(lib)]
+        try:
+            r = subprocess.run(cmd, capture_output=True, text=True)
+        except FileNotFoundError:
+            raise InputError("export-firmware --fmu: gcc not found: expected a C compiler on PATH") from None
+        if r.returncode != 0:
+            raise InputError(f"export-firmware --fmu: gcc failed: {r.stderr.strip().splitlines()[0] if r.stderr else r.returncode}")
+        staged = out.with_name(f".{out.name}.tmp")
+        with zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("modelDescription.xml", model_description(guid, agent, seed))
+            z.write(lib, f"binaries/linux64/{MODEL_NAME}.so")
+            for f in (wrapper, *srcs, *headers):
+                z.write(f, f"sources/{f.name}")
+        problems = fmpy.validation.validate_fmu(str(staged))
+        if problems:
+            staged.unlink()
+            raise InputError(f"export-firmware --fmu: fmpy refused {out.name}: {problems[0]}")
+        staged.replace(out)
+    return out
