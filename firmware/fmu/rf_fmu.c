@@ -30,7 +30,7 @@
 /* Value references (the exporter's modelDescription.xml lists the same). */
 enum {
     VR_U = 0, VR_V = 1, VR_THETA = 2, VR_DTHETA = 6, VR_DDTHETA = 10, VR_REWARD = 14, VR_MEAN_U = 15,
-    VR_V_RANGE = 16, VR_AMPLITUDE = 17, VR_LAG = 21, VR_LOSS = 24, N_REAL = 25
+    VR_V_RANGE = 16, VR_AMPLITUDE = 17, VR_LAG = 21, VR_LOSS = 24, VR_CPG_START = 25, N_REAL = 32
 };
 enum { VR_DECISIONS = 0, VR_ACTION = 1, VR_UPDATES = 2, VR_REVERTED = 3, N_INTEGER = 4 };
 
@@ -46,6 +46,7 @@ typedef struct {
     int32_t samples, period_steps, steps, periods, decisions, ticks_per_step;
     float theta[RF_JOINTS], dtheta[RF_JOINTS], ddtheta[RF_JOINTS];
     RfDecision last;              /* the last decision (zero before the first) */
+    float cpg_start[RF_PARAMS];   /* parameters: the N-CPG's start (deg, 4 amplitudes, 3 lags) */
     int32_t last_action;          /* its action, RF_ACTION_REVERT for a revert, -2 before any */
 } SimState;
 
@@ -96,9 +97,17 @@ static void refresh_outputs(SimState *s) {
     for (int i = 0; i < RF_JOINTS; i++) s->ddtheta[i] = o.ddtheta[i];
 }
 
-static int reset_state(SimState *s) {
-    memset(s, 0, sizeof *s);
-    if (rf_init(&s->c, NULL, NULL) != RF_OK) return 0;
+/* The controller at its start: the N-CPG started at s->cpg_start and, if that is not the
+ * agent's start, commanded to it (as the co-simulation's AgentController.start does to
+ * an N-CPG started at the scenario's [cpg]). */
+static int start_controller(SimState *s) {
+    const float *a = s->cpg_start, *p = s->cpg_start + RF_JOINTS;
+    if (rf_init(&s->c, a, p) != RF_OK) return 0;
+    int same = 1;
+    for (int i = 0; i < RF_JOINTS; i++) same &= a[i] == rf_start_amplitudes_deg[i];
+    for (int i = 0; i < RF_LAGS; i++) same &= p[i] == rf_start_lags_deg[i];
+    if (!same && (rf_set_agent_parameters(&s->c, rf_start_amplitudes_deg, rf_start_lags_deg) != RF_OK ||
+                  rf_cpg_swim(&s->c, 1) != RF_OK)) return 0;
     NcpgOutputs o;
     ncpg_outputs(&s->c.cpg, &s->c.cpg_settings, &s->c.cpg_params, &o);
     for (int i = 0; i < RF_JOINTS; i++) {
@@ -106,10 +115,17 @@ static int reset_state(SimState *s) {
         s->dtheta[i] = o.dtheta[i];
         s->ddtheta[i] = o.ddtheta[i];
     }
-    s->last_action = -2;
     for (int i = 0; i < RF_JOINTS; i++) s->last.amplitudes_deg[i] = s->c.amplitudes_deg[i];
     for (int i = 0; i < RF_LAGS; i++) s->last.lags_deg[i] = s->c.lags_deg[i];
     return 1;
+}
+
+static int reset_state(SimState *s) {
+    memset(s, 0, sizeof *s);
+    for (int i = 0; i < RF_JOINTS; i++) s->cpg_start[i] = rf_start_amplitudes_deg[i];
+    for (int i = 0; i < RF_LAGS; i++) s->cpg_start[RF_JOINTS + i] = rf_start_lags_deg[i];
+    s->last_action = -2;
+    return start_controller(s);
 }
 
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String location,
@@ -188,6 +204,9 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     Instance *in = check(c, 1u << PHASE_INIT, "fmi2ExitInitializationMode");
     if (in == NULL) return fmi2Error;
+    if (!start_controller(&in->s))
+        return fail(in, "fmi2ExitInitializationMode: cpg_amplitude_deg, cpg_phase_lag_deg break the prior "
+                        "knowledge (values in [0, 60] deg, amplitudes non-decreasing)");
     in->phase = PHASE_STEP;
     return fmi2OK;
 }
@@ -222,6 +241,7 @@ static double real_value(const SimState *s, fmi2ValueReference vr) {
     if (vr >= VR_THETA && vr < VR_THETA + 4) return (double)s->theta[vr - VR_THETA];
     if (vr >= VR_DTHETA && vr < VR_DTHETA + 4) return (double)s->dtheta[vr - VR_DTHETA];
     if (vr >= VR_DDTHETA && vr < VR_DDTHETA + 4) return (double)s->ddtheta[vr - VR_DDTHETA];
+    if (vr >= VR_CPG_START) return (double)s->cpg_start[vr - VR_CPG_START];
     if (vr >= VR_AMPLITUDE && vr < VR_AMPLITUDE + 4) return (double)s->c.amplitudes_deg[vr - VR_AMPLITUDE];
     return (double)s->c.lags_deg[vr - VR_LAG];
 }
@@ -271,12 +291,19 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     if (in == NULL) return fmi2Error;
     if (n > 0 && (vr == NULL || value == NULL)) return fail(in, "fmi2SetReal: NULL array");
     for (size_t i = 0; i < n; i++) {
-        if (vr[i] != VR_U && vr[i] != VR_V) return fail(in, "fmi2SetReal: only the inputs u and v can be set");
+        if (vr[i] >= VR_CPG_START && vr[i] < N_REAL) {
+            if (in->phase == PHASE_STEP) return fail(in, "fmi2SetReal: the cpg_* parameters are set before initialisation");
+            if (!(value[i] >= 0.0 && value[i] <= (double)RF_MAX_DEG))
+                return fail(in, "fmi2SetReal: cpg_amplitude_deg and cpg_phase_lag_deg must be in [0, 60] deg");
+            continue;
+        }
+        if (vr[i] != VR_U && vr[i] != VR_V) return fail(in, "fmi2SetReal: only the inputs u, v and the cpg_* parameters can be set");
         if (!isfinite(value[i]) || fabs(value[i]) > (double)RF_MAX_SPEED_M_S)
             return fail(in, "fmi2SetReal: u and v must be finite and within +-RF_MAX_SPEED_M_S (10 m/s)");
     }
     for (size_t i = 0; i < n; i++) {
-        if (vr[i] == VR_U) in->s.u = value[i];
+        if (vr[i] >= VR_CPG_START) in->s.cpg_start[vr[i] - VR_CPG_START] = (float)value[i];
+        else if (vr[i] == VR_U) in->s.u = value[i];
         else in->s.v = value[i];
     }
     return fmi2OK;
@@ -464,6 +491,8 @@ static const char *state_problem(const SimState *s) {
     if (!isfinite(s->sum_u) || !isfinite(s->v_min) || !isfinite(s->v_max) || s->v_min > s->v_max ||
         !isfinite(s->mean_u_last) || !isfinite(s->v_range_last)) return "period measurement";
     if (s->last_action < -2 || s->last_action >= RF_N_ACTIONS) return "last action";
+    for (int i = 0; i < RF_PARAMS; i++)
+        if (!(s->cpg_start[i] >= 0.0f && s->cpg_start[i] <= RF_MAX_DEG)) return "cpg start parameters";
     if (!finite_all(s->theta, RF_JOINTS) || !finite_all(s->dtheta, RF_JOINTS) || !finite_all(s->ddtheta, RF_JOINTS))
         return "joint outputs";
     for (int i = 0; i < RF_JOINTS; i++)

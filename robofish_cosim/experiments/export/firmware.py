@@ -256,5 +256,6 @@ def export_firmware(agent: str | Path, out_dir: str | Path, online_learning: boo
             files.append(write_text(folder.path / name, text))
         if fmu:
             from .fmu import FMU_NAME, build_fmu
-            files.append(build_fmu(folder.path, folder.path / FMU_NAME, agent_path.name, seed))
+            files.append(build_fmu(folder.path, folder.path / FMU_NAME, agent_path.name, seed,
+                                   [float(v) for v in (*amps, *lags)]))
     return files

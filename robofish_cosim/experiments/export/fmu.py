@@ -39,7 +39,10 @@ REALS = ([("u", 0, "input", "m/s", "forward speed of the head (body frame), the 
             ("v_range", 16, "output", "m/s", "lateral velocity range the last decision was given")]
          + [(f"amplitude_deg[{i}]", 16 + i, "output", "deg", f"agent's amplitude {i}") for i in J]
          + [(f"phase_lag_deg[{i}]", 20 + i, "output", "deg", f"agent's phase lag {i}") for i in range(1, 4)]
-         + [("loss", 24, "output", "1", "mean TD loss of the last decision's online updates")])
+         + [("loss", 24, "output", "1", "mean TD loss of the last decision's online updates")]
+         + [(f"cpg_amplitude_deg[{i}]", 24 + i, "parameter", "deg", f"N-CPG start amplitude {i} (then commanded "
+             "to the agent's start)") for i in J]
+         + [(f"cpg_phase_lag_deg[{i}]", 28 + i, "parameter", "deg", f"N-CPG start phase lag {i}") for i in range(1, 4)])
 #: (name, value reference, description) of the Integer outputs; rf_fmu.c's VR_*
 INTEGERS = [("decisions", 0, "decisions made so far"),
             ("action", 1, "the last decision's action (0..14), -1 a revert to the best, -2 none yet"),
@@ -73,13 +76,17 @@ def guid_of(files: list[Path]) -> str:
     return "{" + str(uuid.UUID(bytes=h.digest()[:16])) + "}"
 
 
-def model_description(guid: str, agent: str, seed: int, step: float = 0.01) -> str:
+def model_description(guid: str, agent: str, seed: int, start: list[float], step: float = 0.01) -> str:
+    """modelDescription.xml; `start`: the agent's start parameters (4 amplitudes, 3 lags, deg),
+    the cpg_* parameters' start values."""
     rows = []
     for name, vr, causality, unit, doc in REALS:
-        start = ' start="0"' if causality == "input" else ""
+        start_value = f' start="{start[vr - 25]!r}" min="0" max="60"' if causality == "parameter" else ""
+        start_value = ' start="0"' if causality == "input" else start_value
         var = "continuous" if causality == "input" or name.startswith(("theta", "dtheta", "ddtheta")) else "discrete"
+        var = "fixed" if causality == "parameter" else var
         rows.append(f'    <ScalarVariable name="{name}" valueReference="{vr}" causality="{causality}" '
-                    f'variability="{var}" description="{escape(doc)}"><Real unit="{unit}"{start}/></ScalarVariable>')
+                    f'variability="{var}" description="{escape(doc)}"><Real unit="{unit}"{start_value}/></ScalarVariable>')
     for name, vr, doc in INTEGERS:
         rows.append(f'    <ScalarVariable name="{name}" valueReference="{vr}" causality="output" '
                     f'variability="discrete" description="{escape(doc)}"><Integer/></ScalarVariable>')
@@ -114,7 +121,7 @@ def model_description(guid: str, agent: str, seed: int, step: float = 0.01) -> s
 """
 
 
-def build_fmu(firmware_dir: Path, out: Path, agent: str, seed: int) -> Path:
+def build_fmu(firmware_dir: Path, out: Path, agent: str, seed: int, start: list[float]) -> Path:
     """Compile the firmware library in `firmware_dir` (export_firmware's output) with the
     FMI wrapper into `out` (a .fmu), validate it with fmpy; returns `out`."""
     import fmpy.validation
@@ -134,7 +141,7 @@ def build_fmu(firmware_dir: Path, out: Path, agent: str, seed: int) -> Path:
             raise InputError(f"export-firmware --fmu: gcc failed: {r.stderr.strip().splitlines()[0] if r.stderr else r.returncode}")
         staged = out.with_name(f".{out.name}.tmp")
         with zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as z:
-            z.writestr("modelDescription.xml", model_description(guid, agent, seed))
+            z.writestr("modelDescription.xml", model_description(guid, agent, seed, start))
             z.write(lib, f"binaries/linux64/{MODEL_NAME}.so")
             for f in (wrapper, *srcs, *headers):
                 z.write(f, f"sources/{f.name}")
