@@ -1,0 +1,180 @@
+"""`robofish export-firmware --fmu`: the firmware as Controller.fmu (docs/firmware.md, "The
+firmware as an FMU"): it validates and runs in fmpy, its joint commands are the N-CPG's, its
+FMU state round-trips and a hostile one is refused, and a scenario with it in the loop
+(`[system]`: Controller + N-CPG (unconnected) + Pike) makes `robofish adapt`'s decisions."""
+from __future__ import annotations
+
+import shutil
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import read_model_description, simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+from fmpy.validation import validate_fmu
+
+from robofish_cosim.cli import main as cli_main
+
+ROOT = Path(__file__).resolve().parents[1]
+AGENT = ROOT / "agents" / "trained" / "seed0" / "agent.pt"
+START = [45.0, 45.0, 50.0, 50.0, 40.0, 60.0, 30.0]  # agents/trained/seed0/best_params.json
+PAPER = [10.0, 15.0, 20.0, 25.0, 30.0, 15.0, 15.0]
+#: 13 decisions (periods 10, 13, ..., 46), online updates from the 9th on; one step more than
+#: 46 s, for the FMU makes the decision of the period ending at 46 s in the step that starts then
+DURATION = 46.01
+
+
+@pytest.fixture(scope="module")
+def controller_fmu(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("fw_fmu") / "fw"
+    assert cli_main(["export-firmware", "--agent", str(AGENT), "--out", str(out), "--fmu"]) == 0
+    return out / "Controller.fmu"
+
+
+def test_fmu_is_valid_and_runs_in_fmpy(controller_fmu):
+    assert validate_fmu(str(controller_fmu)) == []
+    md = read_model_description(str(controller_fmu))
+    names = {v.name: v for v in md.modelVariables}
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    assert [names[n].causality for n in ("u", "v", "theta[1]", "ddtheta[4]", "decisions")] == \
+        ["input", "input", "output", "output", "output"]
+    assert [float(names[f"cpg_amplitude_deg[{i}]"].start) for i in range(1, 5)] == START[:4]
+    with zipfile.ZipFile(controller_fmu) as z:  # the firmware's own sources are in it
+        assert {"sources/robofish_fw.c", "sources/ncpg_core.c", "sources/rf_agent.c", "sources/rf_fmu.c",
+                "binaries/linux64/Controller.so"} <= set(z.namelist())
+    r = simulate_fmu(str(controller_fmu), stop_time=12.0, step_size=0.01, output=["theta[4]", "decisions"])
+    assert np.all(np.isfinite(r["theta[4]"])) and np.ptp(r["theta[4]"][500:]) > 1.5  # +-50 deg tail
+    assert r["decisions"][-1] == 1  # the first decision after 10 periods (u = 0: a still pike)
+
+
+def test_joint_commands_are_the_ncpg_in_float32(controller_fmu, ncpg_fmu):
+    """The firmware's float32 N-CPG against NCPG.fmu (double) from the same start, up to the
+    first decision (10 s: after it the agent commands other parameters)."""
+    out = [f"{s}[{i}]" for s in ("theta", "dtheta") for i in range(1, 5)]
+    d = np.pi / 180
+    sv = {**{f"amplitude[{i + 1}]": a * d for i, a in enumerate(START[:4])},
+          **{f"phase_lag[{i + 1}]": a * d for i, a in enumerate(START[4:])}}
+    ref = simulate_fmu(str(ncpg_fmu), stop_time=9.99, step_size=0.01, start_values=sv, output=out)
+    fw = simulate_fmu(str(controller_fmu), stop_time=9.99, step_size=0.01, output=out)
+    # the first 0.3 s the firmware's joint speed limit (6.98 rad/s, docs/firmware.md) holds joints
+    # 1 and 2 back while the oscillators grow from r0; from then on it writes the N-CPG's angles
+    late = fw["time"] >= 0.5
+    for i in range(1, 5):
+        err = np.abs(fw[f"theta[{i}]"] - ref[f"theta[{i}]"])
+        assert err[late].max() < 1e-5, (i, err[late].max())
+        assert np.abs(fw[f"dtheta[{i}]"] - ref[f"dtheta[{i}]"])[late].max() < 1e-4
+    for i in (3, 4):  # never limited
+        assert np.abs(fw[f"theta[{i}]"] - ref[f"theta[{i}]"]).max() < 1e-5
+    assert np.abs(fw["theta[1]"] - ref["theta[1]"])[~late].max() > 1e-3  # the limit did act at the start
+
+
+def _slave(fmu: Path, tmp: Path, name: str = "c") -> FMU2Slave:
+    md = read_model_description(str(fmu))
+    d = tmp / name
+    if not d.exists():
+        with zipfile.ZipFile(fmu) as z:
+            z.extractall(d)
+    s = FMU2Slave(guid=md.guid, unzipDirectory=str(d), modelIdentifier="Controller", instanceName=name)
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    return s
+
+
+def _run(s: FMU2Slave, k0: int, k1: int) -> np.ndarray:
+    """Steps k0..k1-1 at 10 ms with a synthetic swim (u, v), every output after each."""
+    rows = []
+    for k in range(k0, k1):
+        t = k * 0.01
+        s.setReal([0, 1], [0.45 + 0.03 * np.sin(0.3 * t), 0.12 * np.sin(2 * np.pi * t) + 0.01 * np.cos(0.7 * t)])
+        s.doStep(t, 0.01)
+        rows.append(s.getReal(list(range(25))) + s.getInteger([0, 1, 2, 3]))
+    return np.array(rows)
+
+
+def test_fmu_state_round_trips_and_hostile_states_are_refused(controller_fmu, tmp_path):
+    s = _slave(controller_fmu, tmp_path)
+    _run(s, 0, 3000)  # 30 s: 7 decisions, 6 transitions stored
+    state = s.getFMUstate()
+    blob = bytes(s.serializeFMUstate(state))
+    future = _run(s, 3000, 4200)  # to 42 s: online updates happen in here
+    assert (future[0, 25], future[-1, 25]) == (7, 11) and future[0, 27] == 0 < future[-1, 27]
+    s.setFMUstate(state)
+    assert np.array_equal(_run(s, 3000, 4200), future)
+    other = _slave(controller_fmu, tmp_path, "c")
+    _run(other, 0, 10)
+    restored = other.deSerializeFMUstate(blob)
+    other.setFMUstate(restored)
+    assert np.array_equal(_run(other, 3000, 4200), future)
+    bad = [blob[:-1], blob[:100], blob[:-4] + bytes([blob[-4] ^ 1]) + blob[-3:],  # checksum
+           blob[:200] + bytes([blob[200] ^ 0x40]) + blob[201:], b"", b"\0" * len(blob)]
+    for b in bad:
+        with pytest.raises(FMICallException):
+            other.deSerializeFMUstate(b)
+    # the refusals changed nothing: the instance goes on as before
+    other.setFMUstate(restored)
+    assert np.array_equal(_run(other, 3000, 3100), future[:100])
+    with pytest.raises(FMICallException):
+        s.setReal([0], [float("nan")])
+    with pytest.raises(FMICallException):
+        s.setReal([2], [0.0])  # an output
+    with pytest.raises(FMICallException):
+        s.doStep(42.0, 0.0105)  # not a whole number of 1 ms ticks
+    for x in (s, other):
+        x.terminate()
+        x.freeInstance()
+
+
+def _scenarios(tmp: Path, fmu: Path) -> tuple[Path, Path]:
+    """(the [system] scenario with Controller.fmu in the loop, the same swim for `robofish adapt`)."""
+    shutil.copy(fmu, tmp / "Controller.fmu")
+    common = (f'name = "sil"\nconfiguration = "paper"\nduration = {DURATION}\n\n'
+              '[[disturbance]]\ntype = "current"\nvelocity = [-0.1, 0.0]\nstart = 10.0\n')
+    conn = [("pike.u", "controller.u"), ("pike.v", "controller.v")] + \
+        [(f"controller.{s}[{i}]", f"pike.{s}[{i}]") for s in ("theta", "dtheta", "ddtheta") for i in range(1, 5)]
+    system = ('\n[system]\norder = ["controller", "ncpg", "pike"]\n\n[[system.fmu]]\nname = "controller"\n'
+              'path = "Controller.fmu"\nmodel = "Controller"\n'
+              + "".join(f'\n[[system.connection]]\nfrom = "{a}"\nto = "{b}"\n' for a, b in conn)
+              + "\n[parameters.controller]\n"  # the N-CPG starts at the [cpg] default, as the co-simulation's
+              + "".join(f'"cpg_amplitude_deg[{i + 1}]" = {v}\n' for i, v in enumerate(PAPER[:4]))
+              + "".join(f'"cpg_phase_lag_deg[{i + 1}]" = {v}\n' for i, v in enumerate(PAPER[4:])))
+    (tmp / "sil.toml").write_text(common + system)
+    (tmp / "ref.toml").write_text(common)
+    return tmp / "sil.toml", tmp / "ref.toml"
+
+
+def test_closed_loop_makes_the_decisions_of_robofish_adapt(controller_fmu, tmp_path):
+    from robofish_cosim.experiments.adaptation.adapt import adapt
+    from robofish_cosim.experiments.single_run.run import run_scenario
+    from robofish_cosim.io.trace_reader import read_trace
+    sil, ref = _scenarios(tmp_path, controller_fmu)
+    r = run_scenario(sil, tmp_path / "out_sil", plots=False)
+    assert r.status == "complete"
+    tab = read_trace(tmp_path / "out_sil" / "trace.mcap").table("/fmu/values")
+    n = np.asarray(tab["controller.decisions"])
+    at = np.nonzero(np.diff(n))[0] + 1  # the samples just after each decision
+    fw = {k: np.asarray(tab[f"controller.{k}"])[at] for k in ("action", "reward", "mean_u", "v_range",
+                                                                "online_updates", "reverted")}
+    py = adapt(ref, AGENT, tmp_path / "out_ref", seed=0).controller.decisions
+    assert len(at) == len(py) == 13
+    # the same moments: the FMU decides at the start of the step that begins at the period's end
+    assert np.allclose(np.asarray(tab["t"])[at] - 0.01, [d["t"] for d in py])
+    assert fw["action"].tolist() == [-1 if d["reverted"] else d["action_index"] for d in py]
+    assert fw["online_updates"].tolist() == [d["online_updates"] for d in py]
+    assert fw["online_updates"][-1] > 0  # it did learn online within the run
+    # the measurements the decisions were made on: the float32 N-CPG's phase drift (docs/firmware.md)
+    # moves the pike's speeds a little, and a range (max - min of v) sampled at 10 ms moves most
+    err = {k: np.abs(fw[k] - np.array([d[k] for d in py])) for k in ("mean_u", "v_range", "reward")}
+    print({k: float(e.max()) for k, e in err.items()})
+    assert err["mean_u"].max() < 5e-5 and err["v_range"].max() < 1e-5 and err["reward"].max() < 1e-2, err
+    # the system exports as SSP with the firmware FMU in it
+    from robofish_cosim.io.ssp import export_system_ssp, scenario_ssp_system
+    from robofish_cosim.scenario import load_scenario
+    ssp = export_system_ssp(tmp_path / "sil.ssp", scenario_ssp_system(load_scenario(sil)))
+    with zipfile.ZipFile(ssp) as z:
+        assert any(n.endswith("Controller.fmu") for n in z.namelist())
+        ssd = z.read("SystemStructure.ssd").decode()
+    assert 'name="controller"' in ssd and "theta[4]" in ssd
