@@ -5,6 +5,8 @@ FMU state round-trips and a hostile one is refused, and a scenario with it in th
 from __future__ import annotations
 
 import shutil
+import struct
+import zlib
 import zipfile
 from pathlib import Path
 
@@ -111,6 +113,12 @@ def test_fmu_state_round_trips_and_hostile_states_are_refused(controller_fmu, tm
     assert np.array_equal(_run(other, 3000, 4200), future)
     bad = [blob[:-1], blob[:100], blob[:-4] + bytes([blob[-4] ^ 1]) + blob[-3:],  # checksum
            blob[:200] + bytes([blob[200] ^ 0x40]) + blob[201:], b"", b"\0" * len(blob)]
+    # well formed, checksum right, content wrong: the N-CPG's frequency (the first RfController
+    # field after 4 amplitudes and 3 lags, behind the 80-byte header) at 1e30 Hz
+    body = bytearray(blob[:-4])
+    assert struct.unpack_from("<f", body, 80 + 28)[0] == pytest.approx(1.0)
+    struct.pack_into("<f", body, 80 + 28, 1e30)
+    bad.append(bytes(body) + struct.pack("<I", zlib.crc32(bytes(body))))
     for b in bad:
         with pytest.raises(FMICallException):
             other.deSerializeFMUstate(b)
@@ -128,29 +136,38 @@ def test_fmu_state_round_trips_and_hostile_states_are_refused(controller_fmu, tm
         x.freeInstance()
 
 
-def _scenarios(tmp: Path, fmu: Path) -> tuple[Path, Path]:
-    """(the [system] scenario with Controller.fmu in the loop, the same swim for `robofish adapt`)."""
+def _scenarios(tmp: Path, fmu: Path, servo: bool, duration: float) -> tuple[Path, Path]:
+    """(the [system] scenario with Controller.fmu in the loop, the same swim for `robofish adapt`).
+    servo: the standard servos between the commands and the torque-driven pike (SERVO_SYSTEM,
+    which steps the N-CPG, here the controller, after the pike: input_timing = 1)."""
     shutil.copy(fmu, tmp / "Controller.fmu")
-    common = (f'name = "sil"\nconfiguration = "paper"\nduration = {DURATION}\n\n'
-              '[[disturbance]]\ntype = "current"\nvelocity = [-0.1, 0.0]\nstart = 10.0\n')
+    common = (f'name = "sil"\nconfiguration = "paper"\nduration = {duration}\n'
+              + ('servo = "standard"\n' if servo else "") +
+              '\n[[disturbance]]\ntype = "current"\nvelocity = [-0.1, 0.0]\nstart = 10.0\n')
+    order = '["pike", "servo", "ncpg", "controller"]' if servo else '["controller", "ncpg", "pike"]'
     conn = [("pike.u", "controller.u"), ("pike.v", "controller.v")] + \
         [(f"controller.{s}[{i}]", f"pike.{s}[{i}]") for s in ("theta", "dtheta", "ddtheta") for i in range(1, 5)]
-    system = ('\n[system]\norder = ["controller", "ncpg", "pike"]\n\n[[system.fmu]]\nname = "controller"\n'
+    system = (f'\n[system]\norder = {order}\n\n[[system.fmu]]\nname = "controller"\n'
               'path = "Controller.fmu"\nmodel = "Controller"\n'
               + "".join(f'\n[[system.connection]]\nfrom = "{a}"\nto = "{b}"\n' for a, b in conn)
               + "\n[parameters.controller]\n"  # the N-CPG starts at the [cpg] default, as the co-simulation's
               + "".join(f'"cpg_amplitude_deg[{i + 1}]" = {v}\n' for i, v in enumerate(PAPER[:4]))
-              + "".join(f'"cpg_phase_lag_deg[{i + 1}]" = {v}\n' for i, v in enumerate(PAPER[4:])))
+              + "".join(f'"cpg_phase_lag_deg[{i + 1}]" = {v}\n' for i, v in enumerate(PAPER[4:]))
+              + f"input_timing = {int(servo)}\n")
     (tmp / "sil.toml").write_text(common + system)
     (tmp / "ref.toml").write_text(common)
     return tmp / "sil.toml", tmp / "ref.toml"
 
 
-def test_closed_loop_makes_the_decisions_of_robofish_adapt(controller_fmu, tmp_path):
+@pytest.mark.parametrize("servo, duration, decisions, bounds", [
+    (False, DURATION, 13, (5e-5, 1e-5, 1e-2)),  # measured: 2.7e-5 m/s, 2.1e-6 m/s, 5.1e-3
+    (True, 22.01, 5, (1e-4, 1e-4, 3e-2))])       # measured: 3.6e-5 m/s, 5.7e-5 m/s, see docs
+def test_closed_loop_makes_the_decisions_of_robofish_adapt(controller_fmu, tmp_path, servo, duration, decisions,
+                                                           bounds):
     from robofish_cosim.experiments.adaptation.adapt import adapt
     from robofish_cosim.experiments.single_run.run import run_scenario
     from robofish_cosim.io.trace_reader import read_trace
-    sil, ref = _scenarios(tmp_path, controller_fmu)
+    sil, ref = _scenarios(tmp_path, controller_fmu, servo, duration)
     r = run_scenario(sil, tmp_path / "out_sil", plots=False)
     assert r.status == "complete"
     tab = read_trace(tmp_path / "out_sil" / "trace.mcap").table("/fmu/values")
@@ -159,17 +176,17 @@ def test_closed_loop_makes_the_decisions_of_robofish_adapt(controller_fmu, tmp_p
     fw = {k: np.asarray(tab[f"controller.{k}"])[at] for k in ("action", "reward", "mean_u", "v_range",
                                                                 "online_updates", "reverted")}
     py = adapt(ref, AGENT, tmp_path / "out_ref", seed=0).controller.decisions
-    assert len(at) == len(py) == 13
+    assert len(at) == len(py) == decisions
     # the same moments: the FMU decides at the start of the step that begins at the period's end
     assert np.allclose(np.asarray(tab["t"])[at] - 0.01, [d["t"] for d in py])
     assert fw["action"].tolist() == [-1 if d["reverted"] else d["action_index"] for d in py]
     assert fw["online_updates"].tolist() == [d["online_updates"] for d in py]
-    assert fw["online_updates"][-1] > 0  # it did learn online within the run
+    assert fw["online_updates"][-1] > 0 or servo  # it did learn online within the longer run
     # the measurements the decisions were made on: the float32 N-CPG's phase drift (docs/firmware.md)
     # moves the pike's speeds a little, and a range (max - min of v) sampled at 10 ms moves most
     err = {k: np.abs(fw[k] - np.array([d[k] for d in py])) for k in ("mean_u", "v_range", "reward")}
     print({k: float(e.max()) for k, e in err.items()})
-    assert err["mean_u"].max() < 5e-5 and err["v_range"].max() < 1e-5 and err["reward"].max() < 1e-2, err
+    assert [err[k].max() < b for k, b in zip(("mean_u", "v_range", "reward"), bounds)] == [True] * 3, err
     # the system exports as SSP with the firmware FMU in it
     from robofish_cosim.io.ssp import export_system_ssp, scenario_ssp_system
     from robofish_cosim.scenario import load_scenario

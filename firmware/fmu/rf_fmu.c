@@ -32,7 +32,7 @@ enum {
     VR_U = 0, VR_V = 1, VR_THETA = 2, VR_DTHETA = 6, VR_DDTHETA = 10, VR_REWARD = 14, VR_MEAN_U = 15,
     VR_V_RANGE = 16, VR_AMPLITUDE = 17, VR_LAG = 21, VR_LOSS = 24, VR_CPG_START = 25, N_REAL = 32
 };
-enum { VR_DECISIONS = 0, VR_ACTION = 1, VR_UPDATES = 2, VR_REVERTED = 3, N_INTEGER = 4 };
+enum { VR_DECISIONS = 0, VR_ACTION = 1, VR_UPDATES = 2, VR_REVERTED = 3, VR_INPUT_TIMING = 4, N_INTEGER = 5 };
 
 typedef enum { PHASE_INSTANTIATED, PHASE_INIT, PHASE_STEP, PHASE_TERMINATED, PHASE_ERROR } Phase;
 
@@ -48,6 +48,8 @@ typedef struct {
     RfDecision last;              /* the last decision (zero before the first) */
     float cpg_start[RF_PARAMS];   /* parameters: the N-CPG's start (deg, 4 amplitudes, 3 lags) */
     int32_t last_action;          /* its action, RF_ACTION_REVERT for a revert, -2 before any */
+    int32_t input_timing;         /* parameter: 0 the inputs at doStep(t, h) are the pike's at t (the
+                                     controller steps before the pike), 1 at t + h (after it) */
 } SimState;
 
 typedef struct {
@@ -265,7 +267,8 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     for (size_t i = 0; i < n; i++) {
         const SimState *s = &in->s;
         value[i] = vr[i] == VR_DECISIONS ? s->decisions : vr[i] == VR_ACTION ? s->last_action
-                 : vr[i] == VR_UPDATES ? s->c.learner.updates : s->last.reverted;
+                 : vr[i] == VR_UPDATES ? s->c.learner.updates : vr[i] == VR_REVERTED ? s->last.reverted
+                 : s->input_timing;
     }
     return fmi2OK;
 }
@@ -310,11 +313,15 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
 }
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer value[]) {
-    (void)vr;
-    (void)value;
-    Instance *in = check(c, RUNNING, "fmi2SetInteger");
+    Instance *in = check(c, (1u << PHASE_INSTANTIATED) | (1u << PHASE_INIT), "fmi2SetInteger");
     if (in == NULL) return fmi2Error;
-    return n == 0 ? fmi2OK : fail(in, "fmi2SetInteger: the Integer variables are outputs");
+    if (n > 0 && (vr == NULL || value == NULL)) return fail(in, "fmi2SetInteger: NULL array");
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] != VR_INPUT_TIMING) return fail(in, "fmi2SetInteger: only input_timing can be set");
+        if (value[i] != 0 && value[i] != 1) return fail(in, "fmi2SetInteger: input_timing must be 0 or 1");
+    }
+    for (size_t i = 0; i < n; i++) in->s.input_timing = value[i];
+    return fmi2OK;
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean value[]) {
@@ -352,6 +359,18 @@ static fmi2Status end_period(Instance *in) {
     return st == RF_NOT_FINITE ? fmi2Warning : fmi2OK;
 }
 
+/* input_timing 0: the sample of the end of the previous step, and the decision when it
+ * completes a period. */
+static fmi2Status take_sample(Instance *in) {
+    SimState *s = &in->s;
+    if (s->samples == 0) s->sum_u = 0.0, s->v_min = s->v_max = s->v;
+    s->sum_u += s->u;
+    if (s->v < s->v_min) s->v_min = s->v;
+    if (s->v > s->v_max) s->v_max = s->v;
+    s->samples++;
+    return s->samples >= s->period_steps ? end_period(in) : fmi2OK;
+}
+
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_prior) {
     (void)no_prior;
     Instance *in = check(c, 1u << PHASE_STEP, "fmi2DoStep");
@@ -373,13 +392,11 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
         return fail(in, "fmi2DoStep: h must stay the first step's (the period is counted in steps)");
     }
     fmi2Status status = fmi2OK;
-    if (s->steps > 0) {  /* u, v: the pike at t, the end of the previous step */
-        if (s->samples == 0) s->sum_u = 0.0, s->v_min = s->v_max = s->v;
-        s->sum_u += s->u;
-        if (s->v < s->v_min) s->v_min = s->v;
-        if (s->v > s->v_max) s->v_max = s->v;
-        s->samples++;
-        if (s->samples >= s->period_steps) status = end_period(in);
+    if (s->input_timing == 0 && s->steps > 0) {  /* u, v: the pike at t, the end of the previous step */
+        status = take_sample(in);
+        if (status == fmi2Error) return status;
+    } else if (s->input_timing == 1 && s->samples >= s->period_steps) {  /* completed in the previous step */
+        status = end_period(in);
         if (status == fmi2Error) return status;
     }
     SimState before = *s;
@@ -393,6 +410,14 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
         for (int j = 0; j < RF_JOINTS; j++) s->dtheta[j] = dth[j];
     }
     refresh_outputs(s);
+    if (s->input_timing == 1) {  /* u, v: the pike at t + h; the period's decision in the next step */
+        double u = s->u, v = s->v;
+        if (s->samples == 0) s->sum_u = 0.0, s->v_min = s->v_max = v;
+        s->sum_u += u;
+        if (v < s->v_min) s->v_min = v;
+        if (v > s->v_max) s->v_max = v;
+        s->samples++;
+    }
     s->steps++;
     s->time = t + h;
     return status;
@@ -486,7 +511,9 @@ static const char *state_problem(const SimState *s) {
     if (s->step_size == 0.0 ? (s->period_steps != 0 || s->ticks_per_step != 0 || s->steps != 0)
                             : (s->period_steps < 1 || s->ticks_per_step < 1 || s->ticks_per_step > 1000000))
         return "step counts";
-    if (s->samples < 0 || (s->step_size > 0.0 && s->samples >= s->period_steps) || s->steps < 0 ||
+    if (s->input_timing != 0 && s->input_timing != 1) return "input timing";
+    if (s->samples < 0 || (s->step_size > 0.0 && s->samples > s->period_steps - (s->input_timing == 0)) ||
+        s->steps < 0 ||
         s->periods < 0 || s->decisions < 0 || s->decisions > s->periods) return "period counters";
     if (!isfinite(s->sum_u) || !isfinite(s->v_min) || !isfinite(s->v_max) || s->v_min > s->v_max ||
         !isfinite(s->mean_u_last) || !isfinite(s->v_range_last)) return "period measurement";

@@ -48,6 +48,9 @@ INTEGERS = [("decisions", 0, "decisions made so far"),
             ("action", 1, "the last decision's action (0..14), -1 a revert to the best, -2 none yet"),
             ("online_updates", 2, "online gradient steps so far"),
             ("reverted", 3, "1: the last decision was a revert to the best parameters")]
+#: the Integer parameter (rf_fmu.c VR_INPUT_TIMING)
+INPUT_TIMING = ("input_timing", 4, "0: the inputs at doStep(t, h) are the pike's at t (the controller steps before "
+                "the pike), 1: at t + h (it steps after the pike)")
 
 
 def wrapper_source() -> Path:
@@ -90,6 +93,9 @@ def model_description(guid: str, agent: str, seed: int, start: list[float], step
     for name, vr, doc in INTEGERS:
         rows.append(f'    <ScalarVariable name="{name}" valueReference="{vr}" causality="output" '
                     f'variability="discrete" description="{escape(doc)}"><Integer/></ScalarVariable>')
+    name, vr, doc = INPUT_TIMING
+    rows.append(f'    <ScalarVariable name="{name}" valueReference="{vr}" causality="parameter" '
+                f'variability="fixed" description="{escape(doc)}"><Integer start="0" min="0" max="1"/></ScalarVariable>')
     outputs = [i + 1 for i, r in enumerate(REALS) if r[2] == "output"] + \
         [len(REALS) + i + 1 for i in range(len(INTEGERS))]
     units = sorted({r[3] for r in REALS})
