@@ -32,6 +32,9 @@ DURATION = 46.01
 def controller_fmu(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("fw_fmu") / "fw"
     assert cli_main(["export-firmware", "--agent", str(AGENT), "--out", str(out), "--fmu"]) == 0
+    from robofish_cosim.experiments.export.firmware import FIRMWARE_OUTPUTS
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == \
+        sorted(FIRMWARE_OUTPUTS + ("Controller.fmu",))
     return out / "Controller.fmu"
 
 

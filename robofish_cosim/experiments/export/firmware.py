@@ -41,7 +41,8 @@ from .example import EXAMPLE_OUTPUTS, example_files
 
 COPIED = ("ncpg_core.h", "ncpg_core.c", "robofish_fw.h", "robofish_fw.c", "rf_link.h", "rf_link.c")
 GENERATED = ("rf_agent.h", "rf_agent.c")
-FIRMWARE_OUTPUTS = COPIED + GENERATED + EXAMPLE_OUTPUTS + ("Controller.fmu",)
+FIRMWARE_OUTPUTS = COPIED + GENERATED + EXAMPLE_OUTPUTS
+FMU_OUTPUTS = ("Controller.fmu",)  # with fmu=True (experiments/export/fmu.py)
 MAX_SEED = 2 ** 32 - 1  # as every --seed of the command line
 #: NCPG.fmu variables the firmware takes from model.toml: (C name, variable)
 CPG_PARAMETERS = (("ALPHA", "alpha"), ("COUPLING", "coupling"), ("CF_C0", "cf_c0"), ("CF_C2", "cf_c2"),
@@ -247,7 +248,7 @@ def export_firmware(agent: str | Path, out_dir: str | Path, online_learning: boo
     generated = agent_sources(agent_path, ncpg_dir, online_learning, seed, (amps, lags), joint_speed_limit)
     generated.update(example_files(agent_path, fw_dir, _online_settings(ckpt, agent_path, seed)[0]))
     files = []
-    with OutputFolder(out_dir, FIRMWARE_OUTPUTS) as folder:
+    with OutputFolder(out_dir, FIRMWARE_OUTPUTS + (FMU_OUTPUTS if fmu else ())) as folder:
         for name in COPIED:
             src = (ncpg_dir if name.startswith("ncpg") else fw_dir) / name
             files.append(write_text(folder.path / name, src.read_text()))
