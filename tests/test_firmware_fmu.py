@@ -198,3 +198,65 @@ def test_closed_loop_makes_the_decisions_of_robofish_adapt(controller_fmu, tmp_p
         assert any(n.endswith("Controller.fmu") for n in z.namelist())
         ssd = z.read("SystemStructure.ssd").decode()
     assert 'name="controller"' in ssd and "theta[4]" in ssd
+
+
+SANITIZED_SESSION = r'''
+import sys, zipfile, numpy as np
+from fmpy import read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+fmu, d = sys.argv[1], sys.argv[2]
+zipfile.ZipFile(fmu).extractall(d)
+md = read_model_description(fmu)
+s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier="Controller", instanceName="asan")
+s.instantiate(); s.setupExperiment(startTime=0.0); s.setInteger([4], [0]); s.enterInitializationMode()
+s.exitInitializationMode()
+for k in range(4000):
+    t = k * 0.01
+    s.setReal([0, 1], [0.45 + 0.03 * np.sin(0.3 * t), 0.12 * np.sin(2 * np.pi * t)])
+    s.doStep(t, 0.01)
+st = s.getFMUstate()
+blob = bytes(s.serializeFMUstate(st))
+refused = 0
+for bad in (blob[:-1], blob[:8], blob[:-4] + bytes([blob[-4] ^ 1]) + blob[-3:], b"\0" * len(blob)):
+    try:
+        s.deSerializeFMUstate(bad)
+    except FMICallException:
+        refused += 1
+for call in (lambda: s.setReal([0], [float("nan")]), lambda: s.setReal([99], [0.0]), lambda: s.getReal([99]),
+             lambda: s.getInteger([99]), lambda: s.setInteger([4], [1]), lambda: s.doStep(40.0, 0.0105),
+             lambda: s.doStep(41.0, 0.01), lambda: s.enterInitializationMode()):
+    try:
+        call()
+    except FMICallException:
+        refused += 1
+s.setFMUstate(s.deSerializeFMUstate(blob))
+s.doStep(40.0, 0.01)
+s.freeFMUstate(st)
+s.reset(); s.freeInstance()
+print("refused", refused, "done", flush=True)
+'''
+
+
+def test_sanitized_fmu_survives_wrong_calls_and_hostile_states(controller_fmu, tmp_path):
+    """ASan and UBSan (no recovery) on the wrapper and the firmware through a session with
+    online learning, state round trips, hostile states and wrong calls."""
+    import os
+    import subprocess
+    import sys
+    from robofish_cosim.experiments.export.fmu import build_fmu
+    libs = [subprocess.run(["gcc", f"-print-file-name={n}"], capture_output=True, text=True).stdout.strip()
+            for n in ("libasan.so", "libubsan.so")]
+    if not all(Path(p).is_absolute() for p in libs):
+        pytest.skip("gcc has no libasan/libubsan")
+    fmu = build_fmu(controller_fmu.parent, tmp_path / "Controller.fmu", "agent.pt", 0, START,
+                    extra_flags=("-fsanitize=address,undefined,float-cast-overflow",
+                                 "-fno-sanitize-recover=undefined,float-cast-overflow", "-fno-omit-frame-pointer",
+                                 "-g", "-O1"))
+    env = dict(os.environ, LD_PRELOAD=":".join(libs), ASAN_OPTIONS="detect_leaks=0:halt_on_error=1",
+               UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1")
+    r = subprocess.run([sys.executable, "-c", SANITIZED_SESSION, str(fmu), str(tmp_path / "unz")], cwd=ROOT,
+                       env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and "runtime error" not in r.stderr and "AddressSanitizer" not in r.stderr, \
+        r.stderr[-3000:]
+    assert "refused 12 " in r.stdout, (r.stdout, r.stderr[-2000:])

@@ -127,9 +127,11 @@ def model_description(guid: str, agent: str, seed: int, start: list[float], step
 """
 
 
-def build_fmu(firmware_dir: Path, out: Path, agent: str, seed: int, start: list[float]) -> Path:
+def build_fmu(firmware_dir: Path, out: Path, agent: str, seed: int, start: list[float],
+              extra_flags: tuple[str, ...] = ()) -> Path:
     """Compile the firmware library in `firmware_dir` (export_firmware's output) with the
-    FMI wrapper into `out` (a .fmu), validate it with fmpy; returns `out`."""
+    FMI wrapper into `out` (a .fmu), validate it with fmpy; returns `out`.  `extra_flags`:
+    more gcc flags (the tests' sanitizer build)."""
     import fmpy.validation
     wrapper = wrapper_source()
     srcs = [firmware_dir / n for n in C_SOURCES]
@@ -137,7 +139,7 @@ def build_fmu(firmware_dir: Path, out: Path, agent: str, seed: int, start: list[
     guid = guid_of([wrapper, *srcs, *headers])
     with tempfile.TemporaryDirectory(prefix="rf_fmu_") as tmp:
         lib = Path(tmp) / f"{MODEL_NAME}.so"
-        cmd = ["gcc", *CFLAGS, f"-I{fmi_headers()}", f"-I{firmware_dir}", f'-DRF_FMU_GUID="{guid}"',
+        cmd = ["gcc", *CFLAGS, *extra_flags, f"-I{fmi_headers()}", f"-I{firmware_dir}", f'-DRF_FMU_GUID="{guid}"',
                str(wrapper), *map(str, srcs), "-lm", "-o", str(lib)]
         try:
             r = subprocess.run(cmd, capture_output=True, text=True)
