@@ -168,11 +168,9 @@ def _scenarios(tmp: Path, fmu: Path, servo: bool, duration: float) -> tuple[Path
 def test_closed_loop_makes_the_decisions_of_robofish_adapt(controller_fmu, tmp_path, servo, duration, decisions,
                                                            bounds):
     from robofish_cosim.experiments.adaptation.adapt import adapt
-    from robofish_cosim.experiments.single_run.run import run_scenario
     from robofish_cosim.io.trace_reader import read_trace
     sil, ref = _scenarios(tmp_path, controller_fmu, servo, duration)
-    r = run_scenario(sil, tmp_path / "out_sil", plots=False)
-    assert r.status == "complete"
+    assert cli_main(["run", str(sil), "--out", str(tmp_path / "out_sil"), "--no-plots", "--quiet"]) == 0
     tab = read_trace(tmp_path / "out_sil" / "trace.mcap").table("/fmu/values")
     n = np.asarray(tab["controller.decisions"])
     at = np.nonzero(np.diff(n))[0] + 1  # the samples just after each decision
@@ -184,16 +182,16 @@ def test_closed_loop_makes_the_decisions_of_robofish_adapt(controller_fmu, tmp_p
     assert np.allclose(np.asarray(tab["t"])[at] - 0.01, [d["t"] for d in py])
     assert fw["action"].tolist() == [-1 if d["reverted"] else d["action_index"] for d in py]
     assert fw["online_updates"].tolist() == [d["online_updates"] for d in py]
-    assert fw["online_updates"][-1] > 0 or servo  # it did learn online within the longer run
+    print("online updates", fw["online_updates"].tolist())
+    assert fw["online_updates"][-1] == (0 if servo else 20)  # 4 gradient steps a decision from the 9th
     # the measurements the decisions were made on: the float32 N-CPG's phase drift (docs/firmware.md)
     # moves the pike's speeds a little, and a range (max - min of v) sampled at 10 ms moves most
     err = {k: np.abs(fw[k] - np.array([d[k] for d in py])) for k in ("mean_u", "v_range", "reward")}
     print({k: float(e.max()) for k, e in err.items()})
     assert [err[k].max() < b for k, b in zip(("mean_u", "v_range", "reward"), bounds)] == [True] * 3, err
     # the system exports as SSP with the firmware FMU in it
-    from robofish_cosim.io.ssp import export_system_ssp, scenario_ssp_system
-    from robofish_cosim.scenario import load_scenario
-    ssp = export_system_ssp(tmp_path / "sil.ssp", scenario_ssp_system(load_scenario(sil)))
+    ssp = tmp_path / "sil.ssp"
+    assert cli_main(["export-ssp", str(ssp), "--scenario", str(sil)]) == 0
     with zipfile.ZipFile(ssp) as z:
         assert any(n.endswith("Controller.fmu") for n in z.namelist())
         ssd = z.read("SystemStructure.ssd").decode()
