@@ -196,6 +196,13 @@ def test_closed_loop_makes_the_decisions_of_robofish_adapt(controller_fmu, tmp_p
         assert any(n.endswith("Controller.fmu") for n in z.namelist())
         ssd = z.read("SystemStructure.ssd").decode()
     assert 'name="controller"' in ssd and "theta[4]" in ssd
+    if not servo:  # another tool runs it: fmpy.ssp (Jacobi), the firmware's first decision at 10 s
+        from fmpy.ssp.simulation import simulate_ssp
+        from fmpy.ssp.ssd import read_ssv
+        from robofish_cosim.io.ssp import SSV_RESOURCE
+        res = simulate_ssp(str(ssp), stop_time=10.1, step_size=0.01, parameter_set=read_ssv(str(ssp), SSV_RESOURCE))
+        assert res["controller.decisions"][-1] == 1 and res["controller.action"][-1] == fw["action"][0]
+        assert abs(res["controller.mean_u"][-1] - fw["mean_u"][0]) < 1e-3
 
 
 SANITIZED_SESSION = r'''
