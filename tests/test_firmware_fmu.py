@@ -134,7 +134,18 @@ def test_fmu_state_round_trips_and_hostile_states_are_refused(controller_fmu, tm
         s.setReal([2], [0.0])  # an output
     with pytest.raises(FMICallException):
         s.doStep(42.0, 0.0105)  # not a whole number of 1 ms ticks
-    for x in (s, other):
+    # a period whose lateral velocity range is beyond a sensor's (19.8 m/s > 10): the decision
+    # refuses it, the step fails and changes nothing
+    wild = _slave(controller_fmu, tmp_path, "c")
+    for k in range(1000):
+        wild.setReal([0, 1], [0.4, 9.9 * (-1) ** k])
+        wild.doStep(k * 0.01, 0.01)
+    before = wild.getReal(list(range(25))) + wild.getInteger([0, 1, 2, 3])
+    for _ in range(2):
+        with pytest.raises(FMICallException):
+            wild.doStep(10.0, 0.01)
+        assert wild.getReal(list(range(25))) + wild.getInteger([0, 1, 2, 3]) == before
+    for x in (s, other, wild):
         x.terminate()
         x.freeInstance()
 

@@ -223,9 +223,7 @@ fmi2Status fmi2Terminate(fmi2Component c) {
 fmi2Status fmi2Reset(fmi2Component c) {
     Instance *in = (Instance *)c;
     if (in == NULL) return fmi2Error;
-    double t = 0.0;
     if (!reset_state(&in->s)) return fail(in, "fmi2Reset: rf_init failed");
-    in->s.time = t;
     in->phase = PHASE_INSTANTIATED;
     return fmi2OK;
 }
@@ -359,16 +357,13 @@ static fmi2Status end_period(Instance *in) {
     return st == RF_NOT_FINITE ? fmi2Warning : fmi2OK;
 }
 
-/* input_timing 0: the sample of the end of the previous step, and the decision when it
- * completes a period. */
-static fmi2Status take_sample(Instance *in) {
-    SimState *s = &in->s;
+/* One sample of the inputs into the period being measured. */
+static void add_sample(SimState *s) {
     if (s->samples == 0) s->sum_u = 0.0, s->v_min = s->v_max = s->v;
     s->sum_u += s->u;
     if (s->v < s->v_min) s->v_min = s->v;
     if (s->v > s->v_max) s->v_max = s->v;
     s->samples++;
-    return s->samples >= s->period_steps ? end_period(in) : fmi2OK;
 }
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_prior) {
@@ -382,24 +377,27 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
     double k = floor(h / dt + 0.5);
     if (k < 1.0 || k > 1e6 || fabs(k * dt - h) > 1e-9 * h)
         return fail(in, "fmi2DoStep: h must be a whole number of servo periods (1 ms), at most 1e6 of them");
+    if (s->step_size != 0.0 && fabs(h - s->step_size) > 1e-12 * h)
+        return fail(in, "fmi2DoStep: h must stay the first step's (the period is counted in steps)");
+    SimState before = *s;  /* a failing step changes nothing (36 kB with the shipped agent) */
     if (s->step_size == 0.0) {
         s->step_size = h;
         s->ticks_per_step = (int32_t)k;
         double f = (double)s->c.cpg_settings.frequency;
         double p = floor(1.0 / f / h + 0.5);
         s->period_steps = p < 1.0 ? 1 : p > 1e9 ? 1000000000 : (int32_t)p;
-    } else if (fabs(h - s->step_size) > 1e-12 * h) {
-        return fail(in, "fmi2DoStep: h must stay the first step's (the period is counted in steps)");
     }
     fmi2Status status = fmi2OK;
     if (s->input_timing == 0 && s->steps > 0) {  /* u, v: the pike at t, the end of the previous step */
-        status = take_sample(in);
-        if (status == fmi2Error) return status;
+        add_sample(s);
+        if (s->samples >= s->period_steps) status = end_period(in);
     } else if (s->input_timing == 1 && s->samples >= s->period_steps) {  /* completed in the previous step */
         status = end_period(in);
-        if (status == fmi2Error) return status;
     }
-    SimState before = *s;
+    if (status == fmi2Error) {
+        *s = before;
+        return status;
+    }
     for (int32_t i = 0; i < s->ticks_per_step; i++) {
         float dth[RF_JOINTS];
         if (rf_cpg_tick(&s->c, s->theta, dth) != RF_OK) {
@@ -410,14 +408,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
         for (int j = 0; j < RF_JOINTS; j++) s->dtheta[j] = dth[j];
     }
     refresh_outputs(s);
-    if (s->input_timing == 1) {  /* u, v: the pike at t + h; the period's decision in the next step */
-        double u = s->u, v = s->v;
-        if (s->samples == 0) s->sum_u = 0.0, s->v_min = s->v_max = v;
-        s->sum_u += u;
-        if (v < s->v_min) s->v_min = v;
-        if (v > s->v_max) s->v_max = v;
-        s->samples++;
-    }
+    if (s->input_timing == 1) add_sample(s);  /* u, v: the pike at t + h; the period's decision in the next step */
     s->steps++;
     s->time = t + h;
     return status;
