@@ -106,7 +106,7 @@ def model_description(guid: str, agent: str, seed: int, start: list[float], step
   description="{escape(f'robofish firmware (N-CPG and the agent {agent}, online seed {seed}), float32, as an FMU')}"
   generationTool="robofish export-firmware --fmu" variableNamingConvention="structured" numberOfEventIndicators="0">
   <CoSimulation modelIdentifier="{MODEL_NAME}" canHandleVariableCommunicationStepSize="false"
-    canGetAndSetFMUstate="true" canSerializeFMUstate="true" canNotUseMemoryManagementFunctions="true"
+    canGetAndSetFMUstate="true" canSerializeFMUstate="true" canNotUseMemoryManagementFunctions="false"
     canInterpolateInputs="false" maxOutputDerivativeOrder="0"/>
   <UnitDefinitions>
 {unit_defs}
