@@ -42,6 +42,7 @@ from .example import EXAMPLE_OUTPUTS, example_files
 COPIED = ("ncpg_core.h", "ncpg_core.c", "robofish_fw.h", "robofish_fw.c", "rf_link.h", "rf_link.c")
 GENERATED = ("rf_agent.h", "rf_agent.c")
 FIRMWARE_OUTPUTS = COPIED + GENERATED + EXAMPLE_OUTPUTS
+FMU_OUTPUTS = ("Controller.fmu",)  # with fmu=True (experiments/export/fmu.py)
 MAX_SEED = 2 ** 32 - 1  # as every --seed of the command line
 #: NCPG.fmu variables the firmware takes from model.toml: (C name, variable)
 CPG_PARAMETERS = (("ALPHA", "alpha"), ("COUPLING", "coupling"), ("CF_C0", "cf_c0"), ("CF_C2", "cf_c2"),
@@ -226,8 +227,10 @@ def agent_sources(agent_path: Path, ncpg_dir: Path, online_learning: bool = True
 
 
 def export_firmware(agent: str | Path, out_dir: str | Path, online_learning: bool = True, seed: int = 0,
-                    start: str = "optimised", joint_speed_limit: float | None = None) -> list[Path]:
-    """Write the firmware library for `agent` into `out_dir`; returns the files.  `seed`
+                    start: str = "optimised", joint_speed_limit: float | None = None,
+                    fmu: bool = False) -> list[Path]:
+    """Write the firmware library for `agent` into `out_dir`; returns the files.  `fmu`:
+    also build it as Controller.fmu (experiments/export/fmu.py).  `seed`
     seeds the online minibatch sampling (`robofish adapt --seed`); `start`: see
     `start_parameters`; `joint_speed_limit` (rad/s): the fastest the joint commands may
     move (default: the standard servo's no-load speed, `default_joint_speed_limit`)."""
@@ -245,11 +248,15 @@ def export_firmware(agent: str | Path, out_dir: str | Path, online_learning: boo
     generated = agent_sources(agent_path, ncpg_dir, online_learning, seed, (amps, lags), joint_speed_limit)
     generated.update(example_files(agent_path, fw_dir, _online_settings(ckpt, agent_path, seed)[0]))
     files = []
-    with OutputFolder(out_dir, FIRMWARE_OUTPUTS) as folder:
+    with OutputFolder(out_dir, FIRMWARE_OUTPUTS + (FMU_OUTPUTS if fmu else ())) as folder:
         for name in COPIED:
             src = (ncpg_dir if name.startswith("ncpg") else fw_dir) / name
             files.append(write_text(folder.path / name, src.read_text()))
         for name, text in generated.items():
             (folder.path / name).parent.mkdir(exist_ok=True)
             files.append(write_text(folder.path / name, text))
+        if fmu:
+            from .fmu import FMU_NAME, build_fmu
+            files.append(build_fmu(folder.path, folder.path / FMU_NAME, agent_path.name, seed,
+                                   [float(v) for v in (*amps, *lags)]))
     return files
