@@ -1,4 +1,4 @@
-"""What an FMU object holds outside Python, and freeing it once (`FMUResources`)."""
+"""What an FMU object (FMI 2.0 or 3.0) holds outside Python, and freeing it once (`FMUResources`)."""
 from __future__ import annotations
 
 import ctypes
@@ -22,6 +22,7 @@ class FMUResources:
         self.log = None             # the instance's FMULog, which _ROUTES holds weakly
         self.instantiated = False
         self.states: dict[int, ctypes.c_void_p] = {}
+        self.free_state = "fmi2FreeFMUstate"  # the entry point freeing a state (fmi3FreeFMUState for FMI 3.0)
 
     def release(self) -> None:
         if os.getpid() != self.pid:
@@ -31,10 +32,10 @@ class FMUResources:
             if s is not None:
                 if self.instantiated:
                     for state in list(self.states.values()):
-                        s.dll.fmi2FreeFMUstate(s.component, ctypes.byref(state))
+                        getattr(s.dll, self.free_state)(s.component, ctypes.byref(state))
                     self.states.clear()
                     self.instantiated = False
-                    s.freeInstance()  # fmi2FreeInstance, then unload the library
+                    s.freeInstance()  # fmi2FreeInstance (fmi3FreeInstance), then unload the library
                 else:
                     s.freeLibrary()
                 self.slave = None

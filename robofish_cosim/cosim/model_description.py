@@ -2,8 +2,9 @@
 (`check_role`).
 
 A broken FMU file (not a zip, truncated, damaged, beyond the archive's budget, no valid
-modelDescription.xml, not FMI 2.0 co-simulation, no binary for this platform) raises
-FMUError naming the file and what is wrong.
+modelDescription.xml, not FMI 2.0 or FMI 3.0 co-simulation, no binary for this platform)
+raises FMUError naming the file and what is wrong.  An FMI 3.0 FMU's binary is looked for
+under binaries/<platform tuple>/ (x86_64-linux), an FMI 2.0 one's under binaries/linux64/.
 
 A file that passed is not read again in this process while it stays the same version
 (`file_version`: the same inode, size, modification and change times): a run reads each of
@@ -78,7 +79,7 @@ def forget_read_fmus() -> None:
 
 
 def read_fmu(path: str | Path, test_members: bool = True):
-    """The model description (fmpy's `read_model_description`) of the FMI 2.0
+    """The model description (fmpy's `read_model_description`) of the FMI 2.0 or 3.0
     co-simulation FMU file `path`, checked first: a readable zip archive (every member's
     CRC too, unless `test_members` is false), a valid modelDescription.xml,
     co-simulation, a binary for this platform.  Anything else raises FMUError naming the
@@ -107,6 +108,12 @@ def read_fmu(path: str | Path, test_members: bool = True):
     return md
 
 
+def binary_folder(fmi_version: str) -> str:
+    """The archive folder holding an FMU's binary for this platform: binaries/<platform>/
+    (FMI 2.0: linux64) or binaries/<platform tuple>/ (FMI 3.0: x86_64-linux)."""
+    return f"binaries/{fmpy.platform_tuple if fmi_version == '3.0' else fmpy.platform}/"
+
+
 def _checked_description(path: Path):
     """`read_fmu`'s reading and checks of modelDescription.xml and the binary, the archive's
     own checks done."""
@@ -118,11 +125,11 @@ def _checked_description(path: Path):
         detail = " ".join(str(e).split())
         raise FMUError(f"{path}: modelDescription.xml is not a valid FMI model description "
                        f"({type(e).__name__}: {detail[:300]})") from None
-    if md.fmiVersion != "2.0":
-        raise FMUError(f"{path}: an FMI {md.fmiVersion} FMU: expected FMI 2.0")
+    if md.fmiVersion not in ("2.0", "3.0"):
+        raise FMUError(f"{path}: an FMI {md.fmiVersion} FMU: expected FMI 2.0 or 3.0")
     if md.coSimulation is None:
         raise FMUError(f"{path}: not a co-simulation FMU (modelName '{md.modelName}' has no <CoSimulation>)")
-    binary = f"binaries/{fmpy.platform}/{md.coSimulation.modelIdentifier}{sharedLibraryExtension}"
+    binary = f"{binary_folder(md.fmiVersion)}{md.coSimulation.modelIdentifier}{sharedLibraryExtension}"
     with zipfile.ZipFile(path) as z:
         names = set(z.namelist())
     if binary not in names:

@@ -5,7 +5,8 @@ between hooks in C, through the same FMU entry points, on the same `signals`.
 `native_stepping_loop` returns a kernel with the signature of plan.py's Python
 `stepping_loop` (kernel(k0, n, t0, h, rec, no_set_prior) -> n, raising `StepFailed`), or
 None and why not: the library is missing, stale (built from another source than the
-checkout's), or an FMU needs calls it does not make (non-Real inputs or outputs).  The
+checkout's), or an FMU needs calls it does not make (non-Real inputs or outputs, an FMI
+3.0 FMU).  The
 Python loop then runs; `kernel_note` says why once per process and reason.
 
 Python runs only at hooks and every `CHUNK` steps (so that Ctrl-C is seen within a
@@ -135,6 +136,10 @@ def record_fits(rec: np.ndarray, n_signals: int) -> bool:
 
 def unsupported(plans: Sequence[FMUPlan]) -> str:
     """Why the C kernel cannot step these plans ("" if it can)."""
+    fmi3 = [p.name for p in plans if getattr(p.fmu, "fmi_version", "2.0") != "2.0"]
+    if fmi3:
+        return (f"{', '.join(fmi3)} {'is an FMI 3.0 FMU' if len(fmi3) == 1 else 'are FMI 3.0 FMUs'} "
+                "(the compiled kernel makes FMI 2.0 calls)")
     typed = [p.name for p in plans if p.typed_out or (p.typed_in and p.typed_in_connected)]
     if typed:
         return (f"{', '.join(typed)} {'sets or reads' if len(typed) == 1 else 'set or read'} non-Real variables "

@@ -7,7 +7,7 @@ snapshots (master.py).
 Every value lives in the float64 array `signals`, whatever its FMI type: Integer,
 Enumeration and Boolean values exactly (int32 and 0/1 are exact doubles), a String as its
 position in the master's `StringTable` (so that connecting, recording and snapshots treat
-all types alike).  Real values go through the batched fmi2GetReal / fmi2SetReal of the
+all types alike), a Binary (FMI 3.0) likewise as the position of its bytes there.  Real values go through the batched fmi2GetReal / fmi2SetReal of the
 plans; the other types through one `TypedCalls` per fmi2Get/fmi2Set family and FMU.
 """
 from __future__ import annotations
@@ -24,7 +24,7 @@ from .raw_calls import RawCalls
 #: which output type can feed which input type: the same type (an Enumeration only from
 #: one with the same items), or an exact widening into a Real or an Integer input
 COMPATIBLE = {("Real", "Real"), ("Integer", "Integer"), ("Enumeration", "Enumeration"), ("Boolean", "Boolean"),
-              ("String", "String"), ("Integer", "Real"), ("Enumeration", "Real"), ("Boolean", "Real"),
+              ("String", "String"), ("Binary", "Binary"), ("Integer", "Real"), ("Enumeration", "Real"), ("Boolean", "Real"),
               ("Enumeration", "Integer")}
 
 GAUSS_SEIDEL = "gauss-seidel"
@@ -172,26 +172,28 @@ class TypedCalls:
     """One batched fmi2Get<access> or fmi2Set<access> of an FMU's non-Real variables,
     between their values in `signals` (at `positions`) and a ctypes buffer."""
 
-    access: str  # Integer (also Enumeration), Boolean or String: the fmi2Get/fmi2Set family
+    access: str  # Integer (also Enumeration), Boolean, String or Binary: the fmi2Get/fmi2Set family
     names: tuple[str, ...]
     vr: ctypes.Array = field(repr=False)
     n: int
-    values: ctypes.Array = field(repr=False)  # c_int * n, or c_char_p * n for Strings
+    values: ctypes.Array = field(repr=False)  # c_int * n, c_char_p * n for Strings, a list of bytes for Binaries
     positions: np.ndarray  # where in signals each value is read from (set) or written to (get)
     fn: Callable[..., int] = field(repr=False)  # the raw fmi2Get<access> / fmi2Set<access>
-    strings: StringTable | None = field(default=None, repr=False)  # Strings only
-    view: np.ndarray | None = field(default=None, repr=False)  # numpy view of `values` (not for Strings)
+    strings: StringTable | None = field(default=None, repr=False)  # Strings and Binaries only
+    view: np.ndarray | None = field(default=None, repr=False)  # numpy view of `values` (not for Strings, Binaries)
 
     @classmethod
     def make(cls, fmu: FMU, access: str, names: Sequence[str], positions: Sequence[int], setting: bool,
              strings: StringTable) -> "TypedCalls":
         n = len(names)
-        values = (ctypes.c_char_p if access == "String" else ctypes.c_int) * n
-        values = values()
-        fn = getattr(fmu._slave.dll, f"fmi2{'Set' if setting else 'Get'}{access}")
+        texts = access in ("String", "Binary")
+        values = [b""] * n if access == "Binary" else ((ctypes.c_char_p if texts else ctypes.c_int) * n)()
+        typed_call = getattr(fmu, "typed_call", None)  # an FMI 3.0 FMU's (fmu3.py), with fmi2's signature
+        fn = typed_call(access, setting) if typed_call is not None else \
+            getattr(fmu._slave.dll, f"fmi2{'Set' if setting else 'Get'}{access}")
         return cls(access, tuple(names), c_array([fmu.variable(v).vr for v in names]), n, values,
-                   np.array(positions, dtype=np.intp), fn, strings if access == "String" else None,
-                   None if access == "String" else np.ctypeslib.as_array(values))
+                   np.array(positions, dtype=np.intp), fn, strings if texts else None,
+                   None if texts else np.ctypeslib.as_array(values))
 
     def get(self, component, signals: np.ndarray) -> int:
         """fmi2Get<access> into the buffer, then into signals; returns the fmi2Status."""

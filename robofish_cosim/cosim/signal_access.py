@@ -65,7 +65,8 @@ class SignalAccess:
 
     @property
     def types(self) -> Mapping[str, str]:
-        """The FMI type of each "instance.variable" in `signals` (Real, Integer, Enumeration, Boolean, String)."""
+        """The FMI type of each "instance.variable" in `signals` (Real, Integer, Enumeration, Boolean, String,
+        Binary; an FMI 3.0 Float64 is a Real, an Int32 an Integer)."""
         return self.layout.types
 
     def value(self, ref: str):
@@ -74,8 +75,8 @@ class SignalAccess:
 
     def decode(self, ref: str, values):
         """Values of `ref` as held in `signals` (a number, or a column of recorded rows) as
-        its type: float, int, bool or str (a column: a numpy array of float64, int64, bool
-        or str objects)."""
+        its type: float, int, bool, str or bytes (a column: a numpy array of float64, int64,
+        bool, or str or bytes objects)."""
         t = self.types.get(ref) or self.fmus[self._pos[split_ref(ref)[0]]].variable(split_ref(ref)[1]).type
         a = np.asarray(values)
         if t == "Real":
@@ -84,6 +85,8 @@ class SignalAccess:
             out = a != 0
         elif t == "String":
             out = np.array([self.strings.text(x) for x in a.ravel()], dtype=object).reshape(a.shape)
+        elif t == "Binary":
+            out = np.array([self.strings.encoded[int(x)] for x in a.ravel()], dtype=object).reshape(a.shape)
         else:
             out = a.astype(np.int64)
         return out.item() if out.ndim == 0 else out
@@ -93,7 +96,7 @@ class SignalAccess:
         inst, var = split_ref(ref)
         v = self.fmus[self._pos[inst]].variable(var)
         x = coerce(v, value, f"'{inst}.")
-        return float(self.strings.code(x)) if v.type == "String" else float(x)
+        return float(self.strings.code(x)) if v.type in ("String", "Binary") else float(x)
 
     def set_inputs(self, values: Mapping[str, object]) -> None:
         """Set external inputs of any type by "instance.variable" (between steps; each value

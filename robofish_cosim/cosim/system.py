@@ -22,6 +22,7 @@ from typing import Mapping, Sequence
 from ..paths import fmu_path
 from ..task.paper import JOINTS
 from .fmu import FMU
+from .fmu3 import open_fmu
 from .model_description import check_role
 from .master import Master
 from .plan import GAUSS_SEIDEL
@@ -90,13 +91,13 @@ class SystemDescription:
     def build(self, step: float, scheme: str = GAUSS_SEIDEL, order: Sequence[str] | None = None,
               input_derivatives: bool = True,
               parameters: Mapping[str, Mapping[str, float]] | None = None) -> Master:
-        """Open every FMU (each checked to be its model) and couple them on a Master; whatever
+        """Open every FMU (FMI 2.0 or 3.0, each checked to be its model) and couple them on a Master; whatever
         fails on the way frees what was made."""
         fmus: dict[str, FMU] = {}
         try:
             for spec in self.fmus:
                 path = spec.file()
-                fmus[spec.name] = f = FMU(path, spec.name)
+                fmus[spec.name] = f = open_fmu(path, spec.name)  # FMI 2.0 or 3.0
                 if spec.model is not None:
                     check_role(f.model_description, spec.model, path, f"the FMU of '{spec.name}'")
             outputs = {n: list(v) for n, v in self.record.items()}

@@ -1,7 +1,9 @@
 """FMI 2.0 variables: their types, the fmi2Get/fmi2Set family each is accessed with, and a
 value checked against its variable's type (`coerce`: an Integer within int32, an
-Enumeration one of its items, a Boolean true or false, a String without NUL) before it
-reaches the FMU.
+Enumeration one of its items, a Boolean true or false, a String without NUL, a Binary
+bytes) before it reaches the FMU.  An FMI 3.0 FMU's scalars and array elements (fmu3.py)
+are Variables of the same types: Float64 is Real, Int32 Integer, and Binary (FMI 3.0
+only) is its own type.
 """
 from __future__ import annotations
 
@@ -12,7 +14,8 @@ import numpy as np
 
 #: the FMI 2.0 variable types, and the fmi2Get/fmi2Set family each is accessed with
 FMI2_TYPES = ("Real", "Integer", "Enumeration", "Boolean", "String")
-ACCESS = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean", "String": "String"}
+ACCESS = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean", "String": "String",
+          "Binary": "Binary"}
 _INT32 = (-2 ** 31, 2 ** 31 - 1)
 
 
@@ -20,7 +23,7 @@ _INT32 = (-2 ** 31, 2 ** 31 - 1)
 class Variable:
     name: str
     vr: int
-    type: str  # one of FMI2_TYPES
+    type: str  # one of FMI2_TYPES, or Binary (FMI 3.0)
     causality: str
     variability: str
     unit: str | None
@@ -36,18 +39,22 @@ class Variable:
     def start_value(self):
         """The declared start value as a Python value of its type (None: none declared)."""
         if self.start in (None, ""):
-            return "" if self.type == "String" and self.start == "" else None
+            if self.start == "" and self.type in ("String", "Binary"):
+                return "" if self.type == "String" else b""
+            return None
         if self.type == "Real":
             return float(self.start)
         if self.type == "Boolean":
             return self.start in ("true", "1")
         if self.type == "String":
             return self.start
+        if self.type == "Binary":
+            return bytes.fromhex(self.start.replace(" ", ""))
         return int(self.start)
 
 
 def coerce(v: Variable, value, where: str = ""):
-    """`value` as the Python value FMI expects for variable `v` (float, int, bool or str);
+    """`value` as the Python value FMI expects for variable `v` (float, int, bool, str or bytes);
     a value of the wrong kind, outside int32 or not an item of an Enumeration raises
     ValueError naming the variable, the value and what was expected."""
     def bad(expected: str):
@@ -59,6 +66,10 @@ def coerce(v: Variable, value, where: str = ""):
         if "\0" in value:
             raise bad("a string without NUL characters")
         return value
+    if v.type == "Binary":
+        if not isinstance(value, (bytes, bytearray)):
+            raise bad("bytes")
+        return bytes(value)
     if v.type == "Boolean":
         if isinstance(value, (bool, np.bool_)) or (isinstance(value, (int, np.integer)) and value in (0, 1)):
             return bool(value)
