@@ -19,6 +19,12 @@ fmi2Discard (terminated) from the step that would pass its parameter discard_at
 (typed/typed.c says what each variable is).  `typed_fmu` builds it, or a variant that
 declares canGetAndSetFMUstate = false (and refuses fmi2GetFMUstate if asked anyway) or
 canHandleVariableCommunicationStepSize = false.
+
+typed3/: the FMI 3.0 sibling of typed/ (fmiVersion 3.0, built against fmpy's FMI 3.0
+headers, its binary under binaries/x86_64-linux/): Float64, Int32, Boolean, String and
+Binary inputs and outputs, Float64 and Int32 arrays, direct feedthrough, fmi3Discard at
+discard_at, FMU states that serialize (typed3/typed3.c says what each variable is).
+`typed3_fmu` builds it.
 """
 from __future__ import annotations
 
@@ -47,10 +53,13 @@ def build_test_fmu(c_source: str | Path, model_description_xml: str | Path, out_
                    extra_cflags: tuple[str, ...] = ()) -> Path:
     """Compile `c_source` (a file, or C text) and pack it with `model_description_xml`
     (a file, or XML text) into out_dir/<modelIdentifier>.fmu; returns its path."""
-    from fmpy import platform
+    from fmpy import platform, platform_tuple
     out = Path(out_dir) if out_dir is not None else Path(tempfile.mkdtemp(prefix="testfmu-"))
     xml, c = _text(model_description_xml), _text(c_source)
-    cs = ET.fromstring(xml.encode()).find("CoSimulation")
+    root = ET.fromstring(xml.encode())
+    if root.get("fmiVersion") == "3.0":  # FMI 3.0 binaries are under the platform tuple
+        platform = platform_tuple
+    cs = root.find("CoSimulation")
     if cs is None:
         raise ValueError("the model description has no <CoSimulation> element")
     ident = cs.attrib["modelIdentifier"]
@@ -69,7 +78,8 @@ def build_test_fmu(c_source: str | Path, model_description_xml: str | Path, out_
         z.writestr("modelDescription.xml", xml)
         z.write(lib, f"binaries/{platform}/{ident}.so")
         z.write(src, f"sources/{ident}.c")
-        z.write(HERE / COMMON_HEADER, f"sources/{COMMON_HEADER}")
+        if f'#include "{COMMON_HEADER}"' in c:
+            z.write(HERE / COMMON_HEADER, f"sources/{COMMON_HEADER}")
     return fmu
 
 
@@ -87,3 +97,11 @@ def typed_fmu(out_dir: str | Path | None = None, state: bool = True, variable_st
     if not variable_step:
         xml = xml.replace('canHandleVariableCommunicationStepSize="true"', 'canHandleVariableCommunicationStepSize="false"')
     return build_test_fmu(TYPED / "typed.c", xml, out_dir, () if state else ("-DNO_STATE",))
+
+
+TYPED3 = HERE / "typed3"
+
+
+def typed3_fmu(out_dir: str | Path | None = None) -> Path:
+    """The FMI 3.0 typed test FMU (typed3/)."""
+    return build_test_fmu(TYPED3 / "typed3.c", TYPED3 / "modelDescription.xml", out_dir)
