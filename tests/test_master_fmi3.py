@@ -282,3 +282,26 @@ def test_fmi3_refusals(tmp_path):
     with zipfile.ZipFile(path) as z:
         assert "binaries/x86_64-linux/typed3.so" in z.namelist()
     assert math.isfinite(0.0)
+
+
+@pytest.mark.parametrize("three", [("pike", "ncpg"), ("pike",)])
+def test_a_scenario_may_name_fmi3_fmus(fmi_builds, three, tmp_path):
+    from robofish_cosim.cosim.fish import PikeSystem
+    from robofish_cosim.scenario import load_scenario
+    swims = []
+    for files in ({"pike": fmi_builds["Pike"][0], "ncpg": fmi_builds["NCPG"][0]},
+                  {"pike": fmi_builds["Pike"][1 if "pike" in three else 0],
+                   "ncpg": fmi_builds["NCPG"][1 if "ncpg" in three else 0]}):
+        p = tmp_path / f"s{len(swims)}.toml"
+        p.write_text('name = "s"\nduration = 0.5\n[cpg]\nfrequency = 1.5\n[fmus]\n'
+                     + "".join(f'{k} = "{v}"\n' for k, v in files.items()))
+        sc = load_scenario(p)
+        system = PikeSystem(**sc.system_arguments())
+        try:
+            swim = system.run(0.5)
+            swims.append((swim.t, swim.rows, system.master.kernel))
+        finally:
+            system.close()
+    (t0, a, k0), (t1, b, k1) = swims
+    assert np.array_equal(t0, t1) and np.array_equal(_bits(a), _bits(b)) and np.ptp(a) > 0
+    assert k1 == "python"

@@ -427,7 +427,7 @@ def test_a_broken_fmu_file_in_a_scenario_is_a_scenario_error(kind, what, tmp_pat
     with pytest.raises(ScenarioError) as e:
         load_scenario(p)
     msg = str(e.value)
-    assert msg.startswith(f"{p}: fmus.ncpg = 'Bad.fmu': expected an FMI 2.0 co-simulation FMU") and what in msg, msg
+    assert msg.startswith(f"{p}: fmus.ncpg = 'Bad.fmu': expected an FMI 2.0 or 3.0 co-simulation FMU") and what in msg, msg
     assert folders.count() == 0
 
 

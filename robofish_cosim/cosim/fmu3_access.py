@@ -53,6 +53,34 @@ def _starts(v, size: int) -> list:
     return parts if len(parts) == size else [parts[0] if parts else None] * size
 
 
+def expand(v, by_vr) -> tuple[list[str], list]:
+    """The element names ("theta[1]" ...; the variable's own name for a scalar) and start
+    values (strings, as fmpy reads them) of FMI 3.0 variable `v`."""
+    shape = _shape(v, by_vr) if v.dimensions else ()
+    size = math.prod(shape) if shape else 1
+    names = [v.name] if not shape else \
+        [f"{v.name}[{','.join(map(str, idx))}]" for idx in itertools.product(*(range(1, n + 1) for n in shape))]
+    return names, _starts(v, size)
+
+
+def scalar_variables(md) -> dict:
+    """A model description's variables by scalar name: an FMI 2.0 one's as they are; an FMI
+    3.0 one's (of the types the master handles) one per array element, copies of fmpy's
+    variable with the element's name and start and the master's type (Float64: Real,
+    Int32: Integer), so that checks written for FMI 2.0 read either."""
+    if md.fmiVersion != "3.0":
+        return {v.name: v for v in md.modelVariables}
+    import attrs
+    by_vr = {v.valueReference: v for v in md.modelVariables}
+    out = {}
+    for v in md.modelVariables:
+        if v.causality == "independent" or v.type not in TYPES:
+            continue
+        for name, start in zip(*expand(v, by_vr)):
+            out[name] = attrs.evolve(v, name=name, start=start, type=TYPES[v.type], dimensions=[])
+    return out
+
+
 class Elements:
     """An FMI 3.0 model description's variables as scalars: `variables` (name -> Variable,
     its vr the element's own), and per element vr its variable's (vr3, element, size)."""
@@ -73,12 +101,9 @@ class Elements:
                 if v.causality in ("input", "output"):
                     unsupported.append(f"{v.name} ({v.type} {v.causality})")
                 continue
-            shape = _shape(v, by_vr) if v.dimensions else ()
-            size = math.prod(shape) if shape else 1
-            names = [v.name] if not shape else \
-                [f"{v.name}[{','.join(map(str, idx))}]" for idx in itertools.product(*(range(1, n + 1) for n in shape))]
-            self.size[v.valueReference], self.type3[v.valueReference] = size, v.type
-            for k, (name, start) in enumerate(zip(names, _starts(v, size))):
+            names, starts = expand(v, by_vr)
+            self.size[v.valueReference], self.type3[v.valueReference] = len(names), v.type
+            for k, (name, start) in enumerate(zip(names, starts)):
                 self.variables[name] = Variable(name, len(self.vr3), kind, v.causality, v.variability or "continuous",
                                                 v.unit, start, v.description or "")
                 self.vr3.append(v.valueReference)

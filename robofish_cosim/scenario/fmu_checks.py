@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any, Mapping
 import numpy as np
 from lxml import etree
 
+from ..cosim.fmu3_access import scalar_variables
 from ..cosim.fmu_errors import FMUError
 from ..cosim.model_description import read_fmu
 from ..task.command import cpg_inputs
@@ -45,7 +46,8 @@ class FMUModel:
         self.path = path
         self.name = path.name
         self.md = md
-        self.variables = {v.name: v for v in md.modelVariables}
+        #: by scalar name (an FMI 3.0 array's elements "theta[1]" ... as FMI 2.0 names them)
+        self.variables = scalar_variables(md)
         self.constraints = declared_constraints(path)
         #: array name -> its elements' count ("theta" -> 4 for theta[1] .. theta[4])
         self.array_sizes: dict[str, int] = {}
@@ -60,7 +62,7 @@ class FMUModel:
     @classmethod
     def load(cls, ctx: Checker, key: str, path: Path, given: Any, model: str | None = None) -> "FMUModel":
         """The FMU file at `path` (`given` as it was written under `key`), checked: a loadable
-        FMI 2.0 co-simulation FMU (cosim/model_description.py, read_fmu), of `model` (modelName or modelIdentifier)
+        FMI 2.0 or 3.0 co-simulation FMU (cosim/model_description.py, read_fmu), of `model` (modelName or modelIdentifier)
         if one is named, with the variables the system relies on for the project's models."""
         try:
             st = path.stat()
@@ -72,7 +74,7 @@ class FMUModel:
                     cls._cache.clear()
                 cls._cache[ck] = found
         except (FMUError, OSError) as e:
-            ctx.fail(key, given, f"an FMI 2.0 co-simulation FMU ({e})")
+            ctx.fail(key, given, f"an FMI 2.0 or 3.0 co-simulation FMU ({e})")
         md = found.md
         mid = md.coSimulation.modelIdentifier
         if model is not None and model not in (md.modelName, mid):
