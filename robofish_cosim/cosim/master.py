@@ -1,4 +1,4 @@
-"""A fixed-step co-simulation master over FMI 2.0 co-simulation FMUs and connections.
+"""A fixed-step co-simulation master over FMI 2.0 and 3.0 (fmu3.py) co-simulation FMUs and connections.
 
 The master owns time.  A communication step from t to t + h
 
