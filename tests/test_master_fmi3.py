@@ -233,7 +233,7 @@ def test_fmi3_snapshots_serialized_states_and_reset(fmi_builds, tmp_path):
             pike.deserialize_state(data[:-3])
         m.reset()
         m.step(50)
-        t = read_fmu(files["pike"]).fmiVersion
+        t = read_fmu(files["pike"], fmi3=True).fmiVersion
         assert t == "3.0" and m.time == pytest.approx(0.5)
 
 
@@ -279,6 +279,12 @@ def test_fmi3_refusals(tmp_path):
         assert f.get(["a_in[1]", "a_in[3]", "a_out[3]"]) == {"a_in[1]": 0.0, "a_in[3]": 2.5, "a_out[3]": 4.5}
     with pytest.raises(FMUError, match="expected FMI 3.0"):
         FMU3(typed_fmu(tmp_path / "2"))
+    # readers of FMI 2.0 only (FMU, the SSP export, sweeps) refuse an FMI 3.0 file clearly
+    with pytest.raises(FMUError, match="an FMI 3.0 FMU: expected FMI 2.0 here"):
+        FMU(path)
+    with pytest.raises(FMUError, match="an FMI 3.0 FMU: expected FMI 2.0 here"):
+        read_fmu(path)
+    assert read_fmu(path, fmi3=True).fmiVersion == "3.0"
     with zipfile.ZipFile(path) as z:
         assert "binaries/x86_64-linux/typed3.so" in z.namelist()
     assert math.isfinite(0.0)

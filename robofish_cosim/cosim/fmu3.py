@@ -43,7 +43,7 @@ FMI3_DISCARD = 2
 
 def open_fmu(path: str | Path, instance_name: str | None = None, unzip_dir: str | Path | None = None) -> FMU:
     """The FMU object for the file `path`: an `FMU` for FMI 2.0, an `FMU3` for FMI 3.0."""
-    md = read_fmu(Path(path), test_members=unzip_dir is not None)
+    md = read_fmu(Path(path), test_members=unzip_dir is not None, fmi3=True)
     cls = FMU3 if md.fmiVersion == "3.0" else FMU
     return cls(path, instance_name, unzip_dir)
 
@@ -73,7 +73,7 @@ class FMU3(FMU):
     def __init__(self, path: str | Path, instance_name: str | None = None,
                  unzip_dir: str | Path | None = None):
         self.path = Path(path)
-        self.model_description = md = read_fmu(self.path, test_members=unzip_dir is not None)
+        self.model_description = md = read_fmu(self.path, test_members=unzip_dir is not None, fmi3=True)
         if md.fmiVersion != "3.0":
             raise FMUError(f"{self.path}: an FMI {md.fmiVersion} FMU: expected FMI 3.0 (open it with FMU or open_fmu)")
         self.guid = md.instantiationToken

@@ -2,9 +2,10 @@
 (`check_role`).
 
 A broken FMU file (not a zip, truncated, damaged, beyond the archive's budget, no valid
-modelDescription.xml, not FMI 2.0 or FMI 3.0 co-simulation, no binary for this platform)
-raises FMUError naming the file and what is wrong.  An FMI 3.0 FMU's binary is looked for
-under binaries/<platform tuple>/ (x86_64-linux), an FMI 2.0 one's under binaries/linux64/.
+modelDescription.xml, not FMI 2.0 co-simulation (or FMI 3.0, for a caller that reads it:
+`read_fmu(..., fmi3=True)`), no binary for this platform) raises FMUError naming the file
+and what is wrong.  An FMI 3.0 FMU's binary is looked for under binaries/<platform
+tuple>/ (x86_64-linux), an FMI 2.0 one's under binaries/linux64/.
 
 A file that passed is not read again in this process while it stays the same version
 (`file_version`: the same inode, size, modification and change times): a run reads each of
@@ -78,9 +79,9 @@ def forget_read_fmus() -> None:
     _READ.clear()
 
 
-def read_fmu(path: str | Path, test_members: bool = True):
-    """The model description (fmpy's `read_model_description`) of the FMI 2.0 or 3.0
-    co-simulation FMU file `path`, checked first: a readable zip archive (every member's
+def read_fmu(path: str | Path, test_members: bool = True, fmi3: bool = False):
+    """The model description (fmpy's `read_model_description`) of the FMI 2.0 (with `fmi3`:
+    or 3.0) co-simulation FMU file `path`, checked first: a readable zip archive (every member's
     CRC too, unless `test_members` is false), a valid modelDescription.xml,
     co-simulation, a binary for this platform.  Anything else raises FMUError naming the
     file and what is wrong; a missing file FileNotFoundError.  Read once per file version
@@ -96,15 +97,23 @@ def read_fmu(path: str | Path, test_members: bool = True):
         version = None  # (read below, which says what is wrong)
     cached = _READ.get(version) if version is not None else None
     if cached is not None and (cached[1] or not test_members):
-        return cached[0]
+        return _version_checked(cached[0], path, fmi3)
     problem = _zip_problem(path, test_members)
     if problem:
         raise FMUError(f"{path}: {problem}")
-    md = cached[0] if cached is not None else _checked_description(path)
+    md = cached[0] if cached is not None else _checked_description(path, fmi3)
     if version is not None and _same_version(path, version):  # (not replaced while it was read)
         if len(_READ) >= _READ_LIMIT:
             _READ.clear()
         _READ[version] = (md, test_members)
+    return _version_checked(md, path, fmi3)
+
+
+def _version_checked(md, path: Path, fmi3: bool):
+    """`md`, unless it is an FMI 3.0 FMU's and the caller reads FMI 2.0 only (FMUError)."""
+    if md.fmiVersion == "3.0" and not fmi3:
+        raise FMUError(f"{path}: an FMI 3.0 FMU: expected FMI 2.0 here (the master opens FMI 3.0 FMUs "
+                       "through cosim.fmu3.open_fmu)")
     return md
 
 
@@ -114,7 +123,7 @@ def binary_folder(fmi_version: str) -> str:
     return f"binaries/{fmpy.platform_tuple if fmi_version == '3.0' else fmpy.platform}/"
 
 
-def _checked_description(path: Path):
+def _checked_description(path: Path, fmi3: bool):
     """`read_fmu`'s reading and checks of modelDescription.xml and the binary, the archive's
     own checks done."""
     try:
@@ -126,7 +135,7 @@ def _checked_description(path: Path):
         raise FMUError(f"{path}: modelDescription.xml is not a valid FMI model description "
                        f"({type(e).__name__}: {detail[:300]})") from None
     if md.fmiVersion not in ("2.0", "3.0"):
-        raise FMUError(f"{path}: an FMI {md.fmiVersion} FMU: expected FMI 2.0 or 3.0")
+        raise FMUError(f"{path}: an FMI {md.fmiVersion} FMU: expected FMI 2.0{' or 3.0' if fmi3 else ''}")
     if md.coSimulation is None:
         raise FMUError(f"{path}: not a co-simulation FMU (modelName '{md.modelName}' has no <CoSimulation>)")
     binary = f"{binary_folder(md.fmiVersion)}{md.coSimulation.modelIdentifier}{sharedLibraryExtension}"

@@ -69,7 +69,7 @@ class FMUModel:
             ck = (str(path.resolve()), st.st_mtime_ns, st.st_size)
             found = cls._cache.get(ck)
             if found is None:
-                found = cls(path, read_fmu(path))
+                found = cls(path, read_fmu(path, fmi3=True))
                 if len(cls._cache) >= 32:
                     cls._cache.clear()
                 cls._cache[ck] = found
