@@ -35,10 +35,10 @@ def _bits(a) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=float).view(np.uint64)
 
 
-def _run_pike_ncpg(files, n1=120, n2=80):
+def _run_pike_ncpg(files, n1=120, n2=80, scheme="gauss-seidel"):
     """PIKE_NCPG on these files: n1 steps, a change of the CPG's command and a current, n2
     more; (record by "instance.variable", kernel_reason)."""
-    with PIKE_NCPG.with_files(files).build(STEP) as m:
+    with PIKE_NCPG.with_files(files).build(STEP, scheme=scheme) as m:
         m.initialize()
         m.set_inputs({"ncpg.frequency": 1.2, "ncpg.amplitude[1]": 0.3, "pike.current_x": 0.05})
         rec = np.zeros((n1 + n2, len(m.signals)))
@@ -54,11 +54,12 @@ def _same(a: dict, b: dict) -> None:
     assert not diff, [(r, np.max(np.abs(a[r] - b[r]))) for r in diff[:5]]
 
 
-def test_fmi3_pike_ncpg_bit_identical_to_fmi2(fmi_builds):
+@pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
+def test_fmi3_pike_ncpg_bit_identical_to_fmi2(fmi_builds, scheme):
     two = {"pike": fmi_builds["Pike"][0], "ncpg": fmi_builds["NCPG"][0]}
     three = {"pike": fmi_builds["Pike"][1], "ncpg": fmi_builds["NCPG"][1]}
-    a, _ = _run_pike_ncpg(two)
-    b, why = _run_pike_ncpg(three)
+    a, _ = _run_pike_ncpg(two, scheme=scheme)
+    b, why = _run_pike_ncpg(three, scheme=scheme)
     _same(a, b)
     assert "pike, ncpg are FMI 3.0 FMUs" in why
     # the run moved: the swim and the CPG's joint angles are not constants
@@ -247,6 +248,10 @@ def test_fmi3_discard_ends_the_run(tmp_path):
         assert end.last_successful_time == pytest.approx(0.55) and "fmi3Discard" in end.message
         with pytest.raises(MasterError, match="restore a snapshot or reset"):
             m.step(1)
+    # a discard after a whole step (lastSuccessfulTime = t + h): the step is kept
+    with Master({"t": open_fmu(typed3_fmu(tmp_path / "w"), "t")}, [], 0.1, parameters={"t": {"discard_at": 0.5}}) as m:
+        m.initialize()
+        assert m.step(10) == 5 and m.value("t.count") == 5 and m.end.time == pytest.approx(0.5)
 
 
 def test_fmi3_refusals(tmp_path):
