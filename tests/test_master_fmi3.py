@@ -271,6 +271,9 @@ def test_fmi3_refusals(tmp_path):
                       '<Float32 name="r_in" valueReference="1" causality="input" variability="continuous" start="0"/>')
     with pytest.raises(FMUError, match=re.escape("r_in (Float32 input)")):
         open_fmu(build_test_fmu(c, f32, tmp_path / "f32"))
+    huge = xml.replace('<Dimension start="3"/>', '<Dimension start="5000000"/>', 1)
+    with pytest.raises(FMUError, match=r"a_in: dimensions \[5000000\]: expected whole numbers >= 0, at most"):
+        open_fmu(build_test_fmu(c, huge, tmp_path / "huge"))
     path = typed3_fmu(tmp_path)
     with pytest.raises(MasterError, match="kernel = 'native', but t is an FMI 3.0 FMU"):
         Master({"t": open_fmu(path, "t")}, [], 0.1, kernel="native")

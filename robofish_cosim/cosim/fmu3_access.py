@@ -32,16 +32,26 @@ TYPES = {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean", "String": 
 _METHODS = {"Integer": ("getInt32", "setInt32"), "Boolean": ("getBoolean", "setBoolean"),
             "String": ("getString", "setString"), "Binary": ("getBinary", "setBinary")}
 _CACHE_LIMIT = 256
+#: the most elements an FMU's variables may have together (a hostile description's
+#: dimensions must not make the master allocate without bound)
+MAX_ELEMENTS = 1 << 20
 
 
 def _shape(v, by_vr) -> tuple[int, ...]:
-    shape = getattr(v, "shape", None)
-    if shape is not None:
-        return tuple(int(n) for n in shape)
-    out = []
-    for d in v.dimensions:
-        out.append(int(d.start) if d.start is not None else int(by_vr[d.valueReference].start))
-    return tuple(out)
+    """The array's dimensions (fmpy's `shape`, else from the Dimension elements); FMUError
+    for one that is not a whole number >= 0 or holds more than MAX_ELEMENTS."""
+    try:
+        shape = getattr(v, "shape", None)
+        if shape is None:
+            shape = [d.start if d.start is not None else by_vr[d.valueReference].start for d in v.dimensions]
+        out = tuple(int(n) for n in shape)
+    except (KeyError, TypeError, ValueError, AttributeError):
+        raise FMUError(f"variable {v.name}: its <Dimension> is not a whole number (nor a variable that has one)") \
+            from None
+    if any(n < 0 for n in out) or math.prod(out) > MAX_ELEMENTS:
+        raise FMUError(f"variable {v.name}: dimensions {list(out)}: expected whole numbers >= 0, "
+                       f"at most {MAX_ELEMENTS} elements")
+    return out
 
 
 def _starts(v, size: int) -> list:
@@ -76,7 +86,10 @@ def scalar_variables(md) -> dict:
     for v in md.modelVariables:
         if v.causality == "independent" or v.type not in TYPES:
             continue
-        for name, start in zip(*expand(v, by_vr)):
+        names, starts = expand(v, by_vr)
+        if len(out) + len(names) > MAX_ELEMENTS:
+            raise FMUError(f"more than {MAX_ELEMENTS} variable elements")
+        for name, start in zip(names, starts):
             out[name] = attrs.evolve(v, name=name, start=start, type=TYPES[v.type], dimensions=[])
     return out
 
@@ -101,7 +114,12 @@ class Elements:
                 if v.causality in ("input", "output"):
                     unsupported.append(f"{v.name} ({v.type} {v.causality})")
                 continue
-            names, starts = expand(v, by_vr)
+            try:
+                names, starts = expand(v, by_vr)
+            except FMUError as e:
+                raise FMUError(f"{where}: {e}") from None
+            if len(self.vr3) + len(names) > MAX_ELEMENTS:
+                raise FMUError(f"{where}: more than {MAX_ELEMENTS} variable elements")
             self.size[v.valueReference], self.type3[v.valueReference] = len(names), v.type
             for k, (name, start) in enumerate(zip(names, starts)):
                 self.variables[name] = Variable(name, len(self.vr3), kind, v.causality, v.variability or "continuous",

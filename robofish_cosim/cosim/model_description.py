@@ -143,7 +143,7 @@ def _checked_description(path: Path, fmi3: bool):
         names = set(z.namelist())
     if binary not in names:
         has = ", ".join(supported_platforms(str(path))) or "nothing"
-        raise FMUError(f"{path}: no binary for this platform ({fmpy.platform}): expected {binary}; "
+        raise FMUError(f"{path}: no binary for this platform ({binary.split('/')[1]}): expected {binary}; "
                        f"the FMU has: {has} (rebuild it here, e.g. `robofish build`)")
     return md
 
