@@ -232,6 +232,10 @@ def test_fmi3_snapshots_serialized_states_and_reset(fmi_builds, tmp_path):
         assert pike.serialize_state(back) == data and pike.live_states == 2
         with pytest.raises(FMUError, match="fmi3DeserializeFMUState returned fmi3Error"):
             pike.deserialize_state(data[:-3])
+        # a value the FMU refuses: named as the FMI 3.0 call, with the FMU's message
+        m.set_inputs({"ncpg.amplitude[1]": 5.0})
+        with pytest.raises(FMUError, match=r"ncpg \(NCPG.fmu\): fmi3SetFloat64 returned fmi3Error: .*outside its range"):
+            m.step(1)
         m.reset()
         m.step(50)
         t = read_fmu(files["pike"], fmi3=True).fmiVersion
@@ -283,6 +287,8 @@ def test_fmi3_refusals(tmp_path):
         f.initialize()
         with pytest.raises(FMUError, match="fmi3SetString.*cannot be set now"):
             f.set({"label": "late"})
+        with pytest.raises(FMUError, match=r"fmi3GetInt32\(i_in\) returned fmi3Error"):
+            f.check(3, "fmi2GetInteger(i_in)")
         f.set({"a_in[3]": 2.5})  # one element of an array: the others are kept
         assert f.get(["a_in[1]", "a_in[3]", "a_out[3]"]) == {"a_in[1]": 0.0, "a_in[3]": 2.5, "a_out[3]": 4.5}
     with pytest.raises(FMUError, match="expected FMI 3.0"):

@@ -39,6 +39,11 @@ from .variables import coerce
 
 FMI3_STATUS = ("fmi3OK", "fmi3Warning", "fmi3Discard", "fmi3Error", "fmi3Fatal")
 FMI3_DISCARD = 2
+#: the fmi2 names the master gives the calls (plan.py, initialization.py), as FMI 3.0 calls
+_FMI3_NAMES = {"fmi2SetReal": "fmi3SetFloat64", "fmi2GetReal": "fmi3GetFloat64", "fmi2DoStep": "fmi3DoStep",
+               "fmi2SetInteger": "fmi3SetInt32", "fmi2GetInteger": "fmi3GetInt32", "fmi2SetBoolean": "fmi3SetBoolean",
+               "fmi2GetBoolean": "fmi3GetBoolean", "fmi2SetString": "fmi3SetString", "fmi2GetString": "fmi3GetString",
+               "fmi2SetBinary": "fmi3SetBinary", "fmi2GetBinary": "fmi3GetBinary"}
 
 
 def open_fmu(path: str | Path, instance_name: str | None = None, unzip_dir: str | Path | None = None) -> FMU:
@@ -190,8 +195,10 @@ class FMU3(FMU):
         return errs[-1] if errs else "(the FMU logged no message)"
 
     def check(self, status: int, what: str) -> None:
-        """Raise FMUError if `status` is fmi3Discard or worse (as `FMU.check`)."""
+        """Raise FMUError if `status` is fmi3Discard or worse (as `FMU.check`; a call the master
+        names by its fmi2 name, "fmi2SetReal", is named as the FMI 3.0 call it made)."""
         if status > 1:
+            what = _FMI3_NAMES.get(what.split("(")[0], what.split("(")[0]) + what[len(what.split("(")[0]):]
             raise FMUError(f"{self.instance_name} ({self.path.name}): {what} returned "
                            f"{FMI3_STATUS[status] if status < len(FMI3_STATUS) else status}: {self.last_error()}")
 
