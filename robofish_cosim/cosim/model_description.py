@@ -2,8 +2,10 @@
 (`check_role`).
 
 A broken FMU file (not a zip, truncated, damaged, beyond the archive's budget, no valid
-modelDescription.xml, not FMI 2.0 co-simulation, no binary for this platform) raises
-FMUError naming the file and what is wrong.
+modelDescription.xml, not FMI 2.0 co-simulation (or FMI 3.0, for a caller that reads it:
+`read_fmu(..., fmi3=True)`), no binary for this platform) raises FMUError naming the file
+and what is wrong.  An FMI 3.0 FMU's binary is looked for under binaries/<platform
+tuple>/ (x86_64-linux), an FMI 2.0 one's under binaries/linux64/.
 
 A file that passed is not read again in this process while it stays the same version
 (`file_version`: the same real path, device, inode, size, modification and change times): a
@@ -77,9 +79,9 @@ def forget_read_fmus() -> None:
     _READ.clear()
 
 
-def read_fmu(path: str | Path, test_members: bool = True):
-    """The model description (fmpy's `read_model_description`) of the FMI 2.0
-    co-simulation FMU file `path`, checked first: a readable zip archive (every member's
+def read_fmu(path: str | Path, test_members: bool = True, fmi3: bool = False):
+    """The model description (fmpy's `read_model_description`) of the FMI 2.0 (with `fmi3`:
+    or 3.0) co-simulation FMU file `path`, checked first: a readable zip archive (every member's
     CRC too, unless `test_members` is false), a valid modelDescription.xml,
     co-simulation, a binary for this platform.  Anything else raises FMUError naming the
     file and what is wrong; a missing file FileNotFoundError.  Read once per file version
@@ -95,19 +97,33 @@ def read_fmu(path: str | Path, test_members: bool = True):
         version = None  # (read below, which says what is wrong)
     cached = _READ.get(version) if version is not None else None
     if cached is not None and (cached[1] or not test_members):
-        return cached[0]
+        return _version_checked(cached[0], path, fmi3)
     problem = _zip_problem(path, test_members)
     if problem:
         raise FMUError(f"{path}: {problem}")
-    md = cached[0] if cached is not None else _checked_description(path)
+    md = cached[0] if cached is not None else _checked_description(path, fmi3)
     if version is not None and _same_version(path, version):  # (not replaced while it was read)
         if len(_READ) >= _READ_LIMIT:
             _READ.clear()
         _READ[version] = (md, test_members)
+    return _version_checked(md, path, fmi3)
+
+
+def _version_checked(md, path: Path, fmi3: bool):
+    """`md`, unless it is an FMI 3.0 FMU's and the caller reads FMI 2.0 only (FMUError)."""
+    if md.fmiVersion == "3.0" and not fmi3:
+        raise FMUError(f"{path}: an FMI 3.0 FMU: expected FMI 2.0 here (the master opens FMI 3.0 FMUs "
+                       "through cosim.fmu3.open_fmu)")
     return md
 
 
-def _checked_description(path: Path):
+def binary_folder(fmi_version: str) -> str:
+    """The archive folder holding an FMU's binary for this platform: binaries/<platform>/
+    (FMI 2.0: linux64) or binaries/<platform tuple>/ (FMI 3.0: x86_64-linux)."""
+    return f"binaries/{fmpy.platform_tuple if fmi_version == '3.0' else fmpy.platform}/"
+
+
+def _checked_description(path: Path, fmi3: bool):
     """`read_fmu`'s reading and checks of modelDescription.xml and the binary, the archive's
     own checks done."""
     try:
@@ -118,16 +134,16 @@ def _checked_description(path: Path):
         detail = " ".join(str(e).split())
         raise FMUError(f"{path}: modelDescription.xml is not a valid FMI model description "
                        f"({type(e).__name__}: {detail[:300]})") from None
-    if md.fmiVersion != "2.0":
-        raise FMUError(f"{path}: an FMI {md.fmiVersion} FMU: expected FMI 2.0")
+    if md.fmiVersion not in ("2.0", "3.0"):
+        raise FMUError(f"{path}: an FMI {md.fmiVersion} FMU: expected FMI 2.0{' or 3.0' if fmi3 else ''}")
     if md.coSimulation is None:
         raise FMUError(f"{path}: not a co-simulation FMU (modelName '{md.modelName}' has no <CoSimulation>)")
-    binary = f"binaries/{fmpy.platform}/{md.coSimulation.modelIdentifier}{sharedLibraryExtension}"
+    binary = f"{binary_folder(md.fmiVersion)}{md.coSimulation.modelIdentifier}{sharedLibraryExtension}"
     with zipfile.ZipFile(path) as z:
         names = set(z.namelist())
     if binary not in names:
         has = ", ".join(supported_platforms(str(path))) or "nothing"
-        raise FMUError(f"{path}: no binary for this platform ({fmpy.platform}): expected {binary}; "
+        raise FMUError(f"{path}: no binary for this platform ({binary.split('/')[1]}): expected {binary}; "
                        f"the FMU has: {has} (rebuild it here, e.g. `robofish build`)")
     return md
 
