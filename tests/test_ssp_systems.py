@@ -24,6 +24,7 @@ from robofish_cosim.io.ssp import (README, SSV_RESOURCE, export_ssp, export_syst
                                    scenario_ssp_system)
 from robofish_cosim.io.ssp_xml import ANNOTATION, RF_NS
 from robofish_cosim.scenario import load_scenario, parse_scenario
+from fmi3_builds import fmi_builds  # noqa: F401 (the fixture)
 from testfmus import typed_fmu
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -323,6 +324,15 @@ def test_bad_parameters_are_one_line_naming_them(tmp_path):
     with pytest.raises(InputError, match=r"the FMU of instance 'pike': .*notes\.fmu: not a zip archive"):
         export_ssp(tmp_path / "x.ssp", pike_fmu=tmp_path / "notes.fmu")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.fmu"]
+
+
+def test_an_fmi3_fmu_is_refused_in_one_line_saying_why(fmi_builds, tmp_path):
+    """The master runs FMI 3.0 FMUs, but no SSP importer tried does (docs/interop.md): the
+    export names the FMU, the version and the FMI 2.0 build to take, and writes nothing."""
+    with pytest.raises(InputError, match=r"the FMU of instance 'pike': .*Pike\.fmu: an FMI 3\.0 FMU: the SSP "
+                                         r"export takes FMI 2\.0 FMUs only .*name the FMI 2\.0 build"):
+        export_ssp(tmp_path / "x.ssp", pike_fmu=fmi_builds["Pike"][1])
+    assert not (tmp_path / "x.ssp").exists()
 
 
 def test_instance_names_fmpy_confuses_are_said(tmp_path, capsys):

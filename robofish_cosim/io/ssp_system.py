@@ -131,9 +131,14 @@ def ssp_system(description: SystemDescription, parameters: Mapping[str, Mapping[
 
 def _model_description(path: Path, what: str):
     try:
-        return read_fmu(path, test_members=False)
+        md = read_fmu(path, test_members=False, fmi3=True)
     except (FMUError, FileNotFoundError) as e:
         raise InputError(f"{what}: {e}") from None
+    if md.fmiVersion != "2.0":
+        raise InputError(f"{what}: {path}: an FMI {md.fmiVersion} FMU: the SSP export takes FMI 2.0 FMUs only (no "
+                         "importer tried runs an SSP of FMI 3.0 FMUs, and SSP 1.0 connects no arrays: "
+                         "docs/interop.md); name the FMI 2.0 build (fmus/*.fmu)")
+    return md
 
 
 def _variable(v) -> Variable:
