@@ -56,6 +56,7 @@ typedef struct {
     fmi2CallbackFunctions cb;
     char *name;
     int logging;
+    int restored;                 /* a state was set before initialisation ended: ExitInitializationMode keeps it */
     Phase phase;
     SimState s;
 } Instance;
@@ -92,6 +93,7 @@ static Instance *check(fmi2Component c, unsigned allowed, const char *fn) {
 }
 #define ANY ((1u << PHASE_INSTANTIATED) | (1u << PHASE_INIT) | (1u << PHASE_STEP) | (1u << PHASE_TERMINATED))
 #define RUNNING ((1u << PHASE_INSTANTIATED) | (1u << PHASE_INIT) | (1u << PHASE_STEP))
+#define ALWAYS (ANY | (1u << PHASE_ERROR))
 
 static void refresh_outputs(SimState *s) {
     NcpgOutputs o;
@@ -206,7 +208,7 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     Instance *in = check(c, 1u << PHASE_INIT, "fmi2ExitInitializationMode");
     if (in == NULL) return fmi2Error;
-    if (!start_controller(&in->s))
+    if (!in->restored && !start_controller(&in->s))
         return fail(in, "fmi2ExitInitializationMode: cpg_amplitude_deg, cpg_phase_lag_deg break the prior "
                         "knowledge (values in [0, 60] deg, amplitudes non-decreasing)");
     in->phase = PHASE_STEP;
@@ -224,6 +226,7 @@ fmi2Status fmi2Reset(fmi2Component c) {
     Instance *in = (Instance *)c;
     if (in == NULL) return fmi2Error;
     if (!reset_state(&in->s)) return fail(in, "fmi2Reset: rf_init failed");
+    in->restored = 0;
     in->phase = PHASE_INSTANTIATED;
     return fmi2OK;
 }
@@ -247,7 +250,7 @@ static double real_value(const SimState *s, fmi2ValueReference vr) {
 }
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[]) {
-    Instance *in = check(c, ANY, "fmi2GetReal");
+    Instance *in = check(c, ALWAYS, "fmi2GetReal");
     if (in == NULL) return fmi2Error;
     if (n > 0 && (vr == NULL || value == NULL)) return fail(in, "fmi2GetReal: NULL array");
     for (size_t i = 0; i < n; i++)
@@ -257,7 +260,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
 }
 
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer value[]) {
-    Instance *in = check(c, ANY, "fmi2GetInteger");
+    Instance *in = check(c, ALWAYS, "fmi2GetInteger");
     if (in == NULL) return fmi2Error;
     if (n > 0 && (vr == NULL || value == NULL)) return fail(in, "fmi2GetInteger: NULL array");
     for (size_t i = 0; i < n; i++)
@@ -486,6 +489,18 @@ static int finite_all(const float *v, size_t n) {
     return 1;
 }
 
+static int feasible_params(const float *p) {
+    for (int i = 0; i < RF_PARAMS; i++)
+        if (!(p[i] >= 0.0f && p[i] <= RF_MAX_DEG)) return 0;
+    for (int i = 0; i + 1 < RF_JOINTS; i++)
+        if (!(p[i + 1] >= p[i])) return 0;
+    return 1;
+}
+
+/* counters that a run increments: below this, 2^31 - 1 cannot be reached by a state this FMU
+ * leaves behind in any plausible run, and the increments never overflow */
+#define COUNTER_MAX 0x40000000
+
 static int in_space(const float *obs) {
     for (int i = 0; i < RF_OBS_DIM; i++)
         if (!(obs[i] >= rf_obs_low[i] && obs[i] <= rf_obs_high[i])) return 0;
@@ -505,7 +520,9 @@ static const char *state_problem(const SimState *s) {
     if (s->input_timing != 0 && s->input_timing != 1) return "input timing";
     if (s->samples < 0 || (s->step_size > 0.0 && s->samples > s->period_steps - (s->input_timing == 0)) ||
         s->steps < 0 ||
-        s->periods < 0 || s->decisions < 0 || s->decisions > s->periods) return "period counters";
+        s->periods < 0 || s->decisions < 0 || s->decisions > s->periods || s->steps > COUNTER_MAX ||
+        s->periods > COUNTER_MAX || (s->step_size == 0.0 && (s->samples != 0 || s->periods != 0)))
+        return "period counters";
     if (!isfinite(s->sum_u) || !isfinite(s->v_min) || !isfinite(s->v_max) || s->v_min > s->v_max ||
         !isfinite(s->mean_u_last) || !isfinite(s->v_range_last)) return "period measurement";
     if (s->last_action < -2 || s->last_action >= RF_N_ACTIONS) return "last action";
@@ -537,11 +554,15 @@ static const char *state_problem(const SimState *s) {
     if (memcmp(&p, &c->cpg_params, sizeof p) != 0) return "N-CPG derived parameters";
     float amax[RF_JOINTS];
     for (int i = 0; i < RF_JOINTS; i++) amax[i] = RF_MAX_DEG * 0.017453293f * 1.0001f;
+    for (int i = 0; i < RF_JOINTS; i++)
+        if (!(fabsf(c->cpg.b[i]) <= RF_CPG_OFFSET_MAX_RAD * 1.01f) || !(fabsf(c->cpg.db[i]) <= 1e3f))
+            return "N-CPG filtered offsets";
     const char *why = ncpg_state_problem(&c->cpg, amax);
     if (why != NULL) return why;
     /* the learner */
     if (l->size < 0 || l->size > RF_BUFFER_SIZE || l->pos < 0 || l->pos >= RF_BUFFER_SIZE ||
-        (l->size < RF_BUFFER_SIZE && l->pos != l->size) || l->updates < 0) return "replay buffer counters";
+        (l->size < RF_BUFFER_SIZE && l->pos != l->size) || l->updates < 0 || l->updates > COUNTER_MAX)
+        return "replay buffer counters";
     for (int32_t i = 0; i < l->size; i++)
         if (!in_space(l->obs[i]) || !in_space(l->next_obs[i]) || l->action[i] < 0 || l->action[i] >= RF_N_ACTIONS ||
             !isfinite(l->reward[i]) || (l->done[i] != 0.0f && l->done[i] != 1.0f)) return "replay buffer entry";
@@ -556,19 +577,26 @@ static const char *state_problem(const SimState *s) {
     if ((l->rng.inc_lo & 1u) == 0u) return "sampler increment (must be odd)";
     /* the best record and the last decision */
     const RfBestRecord *r = &c->record;
-    if (r->count < 0 || r->count > RF_REVERT_MEMORY + 1 || r->decisions < 0) return "best record counters";
+    if (r->count < 0 || r->count > RF_REVERT_MEMORY + 1 || r->decisions < 0 || r->decisions > COUNTER_MAX)
+        return "best record counters";
     for (int32_t i = 0; i < r->count; i++)
-        if (!finite_all(r->params[i], RF_PARAMS) || !isfinite(r->reward[i]) || r->decision[i] < 0 ||
+        if (!feasible_params(r->params[i]) || !isfinite(r->reward[i]) || r->decision[i] < 0 ||
             r->decision[i] > r->decisions) return "best record entry";
     if (!in_space(c->last_obs) && c->last_action >= 0) return "last observation";
     if (c->last_action < -1 || c->last_action >= RF_N_ACTIONS) return "last action of the learner";
     if (c->online_learning != 0 && c->online_learning != 1) return "online learning flag";
-    if (!finite_all(&s->last.reward, sizeof s->last / sizeof(float))) return "last decision";
+    const RfDecision *d = &s->last;  /* q may hold a non-finite value: the FMU keeps it after a warning */
+    if (!isfinite(d->reward) || !isfinite(d->loss) || !finite_all(d->observation, RF_OBS_DIM) ||
+        !finite_all(d->amplitudes_deg, RF_JOINTS) || !finite_all(d->lags_deg, RF_LAGS) ||
+        (d->reverted != 0 && d->reverted != 1) || (d->terminated != 0 && d->terminated != 1) ||
+        (d->learned != 0 && d->learned != 1) || (d->constraint_violated != 0 && d->constraint_violated != 1) ||
+        d->greedy_action < 0 || d->greedy_action >= RF_N_ACTIONS || d->updates < 0)
+        return "last decision";
     return NULL;
 }
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
-    Instance *in = check(c, ANY, "fmi2GetFMUstate");
+    Instance *in = check(c, ALWAYS, "fmi2GetFMUstate");
     if (in == NULL) return fmi2Error;
     if (state == NULL) return fail(in, "fmi2GetFMUstate: state NULL");
     SimState *copy = (SimState *)(*state != NULL ? *state : in->cb.allocateMemory(1, sizeof(SimState)));
@@ -579,7 +607,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
-    Instance *in = check(c, RUNNING, "fmi2SetFMUstate");
+    Instance *in = check(c, ANY, "fmi2SetFMUstate");
     if (in == NULL) return fmi2Error;
     if (state == NULL) return fail(in, "fmi2SetFMUstate: state NULL");
     const char *why = state_problem((const SimState *)state);
@@ -589,11 +617,12 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
         return fail(in, msg);
     }
     in->s = *(const SimState *)state;
+    if (in->phase == PHASE_INSTANTIATED || in->phase == PHASE_INIT) in->restored = 1;
     return fmi2OK;
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
-    Instance *in = check(c, ANY, "fmi2FreeFMUstate");
+    Instance *in = check(c, ALWAYS, "fmi2FreeFMUstate");
     if (in == NULL) return fmi2Error;
     if (state == NULL) return fail(in, "fmi2FreeFMUstate: state NULL");
     in->cb.freeMemory(*state);
@@ -602,7 +631,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
-    Instance *in = check(c, ANY, "fmi2SerializedFMUstateSize");
+    Instance *in = check(c, ALWAYS, "fmi2SerializedFMUstateSize");
     if (in == NULL) return fmi2Error;
     if (state == NULL || size == NULL) return fail(in, "fmi2SerializedFMUstateSize: NULL argument");
     *size = SERIAL_BYTES;
@@ -618,7 +647,7 @@ static uint32_t get_u32(const unsigned char *p) {
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[], size_t size) {
-    Instance *in = check(c, ANY, "fmi2SerializeFMUstate");
+    Instance *in = check(c, ALWAYS, "fmi2SerializeFMUstate");
     if (in == NULL) return fmi2Error;
     if (state == NULL || bytes == NULL) return fail(in, "fmi2SerializeFMUstate: NULL argument");
     if (size != SERIAL_BYTES) return fail(in, "fmi2SerializeFMUstate: size is not fmi2SerializedFMUstateSize's");
@@ -634,7 +663,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte b
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *state) {
-    Instance *in = check(c, ANY, "fmi2DeSerializeFMUstate");
+    Instance *in = check(c, ALWAYS, "fmi2DeSerializeFMUstate");
     if (in == NULL) return fmi2Error;
     if (bytes == NULL || state == NULL) return fail(in, "fmi2DeSerializeFMUstate: NULL argument");
     const unsigned char *p = (const unsigned char *)bytes;

@@ -26,7 +26,7 @@ FMU_NAME = f"{MODEL_NAME}.fmu"
 C_SOURCES = ("robofish_fw.c", "ncpg_core.c", "rf_agent.c")
 WRAPPER = "rf_fmu.c"
 CFLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-Wconversion",
-          "-DNCPG_FLOAT=1", "-fPIC", "-shared", "-fvisibility=default"]
+          "-DNCPG_FLOAT=1", "-fPIC", "-shared", "-fvisibility=hidden"]
 J = range(1, 5)
 #: (name, value reference, causality, unit, description) of the Real variables; rf_fmu.c's VR_*
 REALS = ([("u", 0, "input", "m/s", "forward speed of the head (body frame), the pike's u"),
@@ -85,7 +85,7 @@ def model_description(guid: str, agent: str, seed: int, start: list[float], step
     rows = []
     for name, vr, causality, unit, doc in REALS:
         start_value = f' start="{start[vr - 25]!r}" min="0" max="60"' if causality == "parameter" else ""
-        start_value = ' start="0"' if causality == "input" else start_value
+        start_value = ' start="0" min="-10" max="10"' if causality == "input" else start_value  # RF_MAX_SPEED_M_S
         var = "continuous" if causality == "input" or name.startswith(("theta", "dtheta", "ddtheta")) else "discrete"
         var = "fixed" if causality == "parameter" else var
         rows.append(f'    <ScalarVariable name="{name}" valueReference="{vr}" causality="{causality}" '
