@@ -259,6 +259,121 @@ static size_t read_layer(RfLink *l, RfController *c, const Frame *f, uint8_t *ou
     return rf_link_write_frame(RF_TLM_LAYER_DATA, (uint16_t)f->seq, p, 8 + 4 * k, out, cap);
 }
 
+#if RF_LINK_SIMULATION
+/* ---------------------------------------------------------------- simulation mode */
+
+static double get_f64(const uint8_t *p) {
+    union { double d; uint64_t u; } v;
+    v.u = (uint64_t)get_u32(p) | ((uint64_t)get_u32(p + 4) << 32);
+    return v.d;
+}
+
+/* SIM_RESET: the controller as Controller.fmu starts it (rf_fmu.c, start_controller): the
+ * N-CPG started at the payload's parameters (none: the agent's start) and, if those are not
+ * the agent's start, commanded to it; swimming; the measurement and the counters afresh. */
+static size_t sim_reset(RfLink *l, RfController *c, const Frame *f, uint8_t *out, size_t cap) {
+    float p[RF_PARAMS];
+    if (f->n == 0) {
+        for (int i = 0; i < RF_JOINTS; i++) p[i] = rf_start_amplitudes_deg[i];
+        for (int i = 0; i < RF_LAGS; i++) p[RF_JOINTS + i] = rf_start_lags_deg[i];
+    } else if (f->n == RF_LINK_SIM_RESET_PAYLOAD) {
+        for (int i = 0; i < RF_PARAMS; i++) p[i] = get_f32(f->payload + 4 * i);
+    } else {
+        return reply(l, f, RF_LINK_BAD_LENGTH, RF_LINK_SIM_RESET_PAYLOAD, out, cap);
+    }
+    for (int i = 0; i < RF_PARAMS; i++)
+        if (!(isfinite(p[i]) && p[i] >= 0.0f && p[i] <= RF_MAX_DEG))
+            return reply(l, f, RF_LINK_OUT_OF_RANGE, (uint32_t)i, out, cap);
+    for (int i = 0; i + 1 < RF_JOINTS; i++)
+        if (!(p[i + 1] >= p[i])) return reply(l, f, RF_LINK_OUT_OF_RANGE, (uint32_t)(i + 1), out, cap);
+    if (rf_init(c, p, p + RF_JOINTS) != RF_OK) return reply(l, f, RF_LINK_OUT_OF_RANGE, RF_PARAMS, out, cap);
+    int same = 1;
+    for (int i = 0; i < RF_JOINTS; i++) same &= p[i] == rf_start_amplitudes_deg[i];
+    for (int i = 0; i < RF_LAGS; i++) same &= p[RF_JOINTS + i] == rf_start_lags_deg[i];
+    if (!same) {
+        (void)rf_set_agent_parameters(c, rf_start_amplitudes_deg, rf_start_lags_deg);
+        (void)rf_cpg_swim(c, 1);
+    }
+    RfSim fresh = {0.0, 0.0, 0.0, 1, 0, 0, 0, 0, 0};
+    l->sim = fresh;
+    l->swimming = 1;
+    l->ticks = l->decisions = 0;
+    l->loading = 0;
+    l->staged_count = 0;
+    return reply(l, f, RF_LINK_OK, 0, out, cap);
+}
+
+/* SIM_STEP: one communication step of Controller.fmu's fmi2DoStep (input_timing 0): the
+ * sample of u, v (the plant at the step's start; none at the first step), the decision of
+ * the period that ended (its DECISION frame first in out), then the step's ticks, and the
+ * SIM_JOINTS reply.  Refused (a STATUS, nothing changed, no tick): without a SIM_RESET, a
+ * payload of another length, u or v not finite or beyond RF_MAX_SPEED_M_S (detail 0, 1),
+ * ticks outside 1..RF_LINK_SIM_MAX_TICKS or not the first step's (2), a period rf_decide
+ * refuses (3). */
+static size_t sim_step(RfLink *l, RfController *c, const Frame *f, uint8_t *out, size_t cap) {
+    RfSim *s = &l->sim;
+    if (f->n != RF_LINK_SIM_STEP_PAYLOAD) return reply(l, f, RF_LINK_BAD_LENGTH, RF_LINK_SIM_STEP_PAYLOAD, out, cap);
+    if (!s->ready) return reply(l, f, RF_LINK_NOT_READY, 0, out, cap);
+    double u = get_f64(f->payload), v = get_f64(f->payload + 8);
+    uint32_t k = get_u16(f->payload + 16);
+    if (!(isfinite(u) && fabs(u) <= (double)RF_MAX_SPEED_M_S)) return reply(l, f, RF_LINK_OUT_OF_RANGE, 0, out, cap);
+    if (!(isfinite(v) && fabs(v) <= (double)RF_MAX_SPEED_M_S)) return reply(l, f, RF_LINK_OUT_OF_RANGE, 1, out, cap);
+    if (k < 1 || k > RF_LINK_SIM_MAX_TICKS || (s->ticks_per_step != 0 && k != (uint32_t)s->ticks_per_step))
+        return reply(l, f, RF_LINK_OUT_OF_RANGE, 2, out, cap);
+    RfSim before = *s;
+    if (s->ticks_per_step == 0) {   /* the period in steps, as rf_fmu.c counts it */
+        double h = (double)k * ((double)RF_SERVO_PERIOD_S + (double)RF_SERVO_PERIOD_LO_S);
+        double n = floor(1.0 / (double)c->cpg_settings.frequency / h + 0.5);
+        s->ticks_per_step = (int32_t)k;
+        s->period_steps = n < 1.0 ? 1 : n > 1e9 ? 1000000000 : (int32_t)n;
+    }
+    size_t used = 0;
+    if (s->steps > 0) {
+        if (s->samples == 0) s->sum_u = 0.0, s->v_min = s->v_max = v;
+        s->sum_u += u;
+        if (v < s->v_min) s->v_min = v;
+        if (v > s->v_max) s->v_max = v;
+        s->samples++;
+        if (s->samples >= s->period_steps) {
+            s->periods++;
+            float mean_u = (float)(s->sum_u / (double)s->samples), v_range = (float)(s->v_max - s->v_min);
+            s->samples = 0;
+            if (s->periods >= RF_FIRST_DECISION && (s->periods - RF_FIRST_DECISION) % RF_EVERY == 0) {
+                RfStatus st;
+                used = rf_link_decide(l, c, mean_u, v_range, NULL, &st, out, cap);
+                if (st == RF_BAD_ARGUMENT) {
+                    *s = before;
+                    return reply(l, f, RF_LINK_OUT_OF_RANGE, 3, out, cap);
+                }
+            }
+        }
+    }
+    float theta[RF_JOINTS], dtheta[RF_JOINTS];
+    for (uint32_t i = 0; i < k; i++) {
+        if (rf_cpg_tick(c, theta, dtheta) != RF_OK) {   /* the N-CPG diverged: a SIM_RESET is needed */
+            s->ready = 0;
+            return used + reply(l, f, RF_LINK_NOT_READY, 1, out + used, cap - used);
+        }
+        l->ticks++;
+    }
+    s->steps++;
+    NcpgOutputs o;
+    ncpg_outputs(&c->cpg, &c->cpg_settings, &c->cpg_params, &o);
+    uint8_t *p = l->payload;
+    put_u32(p, l->ticks);
+    put_u32(p + 4, l->decisions);
+    put_u32(p + 8, (uint32_t)c->learner.updates);
+    for (int i = 0; i < RF_JOINTS; i++) {
+        put_f32(p + 12 + 4 * i, theta[i]);
+        put_f32(p + 28 + 4 * i, dtheta[i]);
+        put_f32(p + 44 + 4 * i, o.ddtheta[i]);
+    }
+    l->frames_ok++;
+    return used + rf_link_write_frame(RF_TLM_SIM_JOINTS, (uint16_t)f->seq, p, RF_LINK_SIM_JOINTS_PAYLOAD, out + used,
+                                      cap - used);
+}
+#endif
+
 static size_t dispatch(RfLink *l, RfController *c, const Frame *f, uint8_t *out, size_t cap) {
     switch (f->type) {
     case RF_CMD_PING:
@@ -288,6 +403,12 @@ static size_t dispatch(RfLink *l, RfController *c, const Frame *f, uint8_t *out,
         l->telemetry_every = every;
         return reply(l, f, RF_LINK_OK, 0, out, cap);
     }
+#if RF_LINK_SIMULATION
+    case RF_CMD_SIM_RESET:
+        return sim_reset(l, c, f, out, cap);
+    case RF_CMD_SIM_STEP:
+        return sim_step(l, c, f, out, cap);
+#endif
     default:
         return reply(l, f, RF_LINK_UNKNOWN_COMMAND, 0, out, cap);
     }
@@ -326,6 +447,10 @@ void rf_link_init(RfLink *l) {
     l->loading = 0;
     l->staged_count = 0;
     l->frames_ok = l->frames_refused = 0;
+#if RF_LINK_SIMULATION
+    RfSim none = {0.0, 0.0, 0.0, 0, 0, 0, 0, 0, 0};
+    l->sim = none;
+#endif
 }
 
 size_t rf_link_receive(RfLink *l, RfController *c, uint8_t byte, uint8_t *out, size_t cap) {

@@ -41,6 +41,29 @@
 #define RF_LINK_JOINTS_PAYLOAD 38u
 #define RF_LINK_DECISION_PAYLOAD (58u + 4u * RF_N_ACTIONS)
 #define RF_LINK_INFO_PAYLOAD 64u
+#define RF_LINK_SIM_RESET_PAYLOAD (4u * RF_PARAMS)
+#define RF_LINK_SIM_STEP_PAYLOAD 18u
+#define RF_LINK_SIM_JOINTS_PAYLOAD 60u
+#define RF_LINK_SIM_MAX_TICKS 1000u
+
+/* Simulation mode (processor in the loop, docs/console_link.md): compiled in only with
+ * -DRF_LINK_SIMULATION=1.  Without it SIM_RESET and SIM_STEP are unknown commands, so a
+ * robot's flight build never takes its sensor values or its clock from the link. */
+#ifndef RF_LINK_SIMULATION
+#define RF_LINK_SIMULATION 0
+#endif
+
+#if RF_LINK_SIMULATION
+/* The measurement of Controller.fmu (firmware/fmu/rf_fmu.c, input_timing 0), step by step:
+ * one u, v sample per step (the plant's at the step's start), averaged over each swimming
+ * period of round(1 / (f h)) steps in double, the decision at the start of the step after
+ * the period ends, in the rhythm of `robofish adapt`. */
+typedef struct {
+    double sum_u, v_min, v_max;   /* the period being measured */
+    int32_t ready;                /* a SIM_RESET was accepted */
+    int32_t samples, period_steps, steps, periods, ticks_per_step;
+} RfSim;
+#endif
 
 /* Frame types: commands (console -> robot) below 0x80, replies and telemetry from 0x80. */
 typedef enum {
@@ -53,11 +76,14 @@ typedef enum {
     RF_CMD_LOAD_COMMIT = 0x07,   /* its check value: the layer replaces the learned one */
     RF_CMD_READ_LAYER = 0x08,    /* -> LAYER_DATA: values of the learned layer */
     RF_CMD_SET_TELEMETRY = 0x09, /* a JOINTS frame every n ticks (0: none) */
+    RF_CMD_SIM_RESET = 0x0A,     /* simulation builds only: a fresh controller, swimming, ticks on SIM_STEP */
+    RF_CMD_SIM_STEP = 0x0B,      /* simulation builds only: one step's u, v, its ticks -> SIM_JOINTS */
     RF_TLM_STATUS = 0x80,
     RF_TLM_INFO = 0x81,
     RF_TLM_LAYER_DATA = 0x82,
     RF_TLM_JOINTS = 0x83,
     RF_TLM_DECISION = 0x84,
+    RF_TLM_SIM_JOINTS = 0x85,    /* the reply to SIM_STEP: the joint commands at the step's end */
 } RfLinkType;
 
 /* The code of a STATUS frame: what became of a received frame. */
@@ -95,6 +121,9 @@ typedef struct {
     uint32_t staged_count;             /* values received so far */
     float staged[RF_LINK_LAYER_VALUES];   /* the upload: weights row-major, then biases */
     uint32_t frames_ok, frames_refused;
+#if RF_LINK_SIMULATION
+    RfSim sim;
+#endif
 } RfLink;
 
 /* sizeof(RfLink), for callers that allocate it from another language. */
