@@ -28,12 +28,14 @@ JOINTS = 4
 
 # commands (console -> robot)
 PING, START, STOP, SET_CPG, LOAD_BEGIN, LOAD_CHUNK, LOAD_COMMIT, READ_LAYER, SET_TELEMETRY = range(1, 10)
+SIM_RESET, SIM_STEP = 0x0A, 0x0B   # simulation builds only (RF_LINK_SIMULATION): processor in the loop
 # replies and telemetry (robot -> console)
-STATUS, INFO, LAYER_DATA, JOINTS_TLM, DECISION = range(0x80, 0x85)
+STATUS, INFO, LAYER_DATA, JOINTS_TLM, DECISION, SIM_JOINTS = range(0x80, 0x86)
 TYPE_NAMES = {PING: "ping", START: "start", STOP: "stop", SET_CPG: "set_cpg", LOAD_BEGIN: "load_begin",
               LOAD_CHUNK: "load_chunk", LOAD_COMMIT: "load_commit", READ_LAYER: "read_layer",
-              SET_TELEMETRY: "set_telemetry", STATUS: "status", INFO: "info", LAYER_DATA: "layer_data",
-              JOINTS_TLM: "joints", DECISION: "decision"}
+              SET_TELEMETRY: "set_telemetry", SIM_RESET: "sim_reset", SIM_STEP: "sim_step", STATUS: "status",
+              INFO: "info", LAYER_DATA: "layer_data", JOINTS_TLM: "joints", DECISION: "decision",
+              SIM_JOINTS: "sim_joints"}
 
 OK, BAD_CRC, UNKNOWN_COMMAND, BAD_LENGTH, OUT_OF_RANGE, BAD_SHAPE, WRONG_VERSION, BAD_CHECK_VALUE, NOT_READY = range(9)
 CODE_NAMES = {OK: "ok", BAD_CRC: "bad CRC", UNKNOWN_COMMAND: "unknown command", BAD_LENGTH: "bad length",
@@ -49,6 +51,8 @@ _INFO = struct.Struct("<BBHHHIffff4f3fII")
 _LAYER_HEAD = struct.Struct("<HHI")
 _JOINTS = struct.Struct("<I4f4fBB")
 _DECISION_HEAD = struct.Struct("<IIffffIBB4f3f")
+_SIM_STEP = struct.Struct("<ddH")
+_SIM_JOINTS = struct.Struct("<III4f4f4f")
 
 
 def _cobs():
@@ -163,6 +167,18 @@ def set_telemetry_payload(every_ticks: int) -> bytes:
     return struct.pack("<H", every_ticks)
 
 
+def sim_reset_payload(amplitudes_deg: Sequence[float] | None = None, lags_deg: Sequence[float] | None = None) -> bytes:
+    """SIM_RESET: where the N-CPG starts (4 amplitudes, 3 lags, deg); none: the agent's start."""
+    if amplitudes_deg is None and lags_deg is None:
+        return b""
+    return set_cpg_payload(amplitudes_deg or (), lags_deg or ())
+
+
+def sim_step_payload(u: float, v: float, ticks: int) -> bytes:
+    """SIM_STEP: the plant's u, v (m/s, binary64) at the step's start and the step's 1 ms ticks."""
+    return _SIM_STEP.pack(float(u), float(v), ticks)
+
+
 def layer_check(weights: Sequence[float], biases: Sequence[float], network_id: int) -> int:
     """The output layer's check value (robofish_fw.h, rf_get_output_layer): CRC-32 of the
     format, the network id and every weight, then bias, as little-endian float32."""
@@ -228,8 +244,15 @@ def parse_decision(frame: Frame) -> dict[str, Any]:
             "q": list(struct.unpack(f"<{n}f", frame.payload[_DECISION_HEAD.size:]))}
 
 
+def parse_sim_joints(frame: Frame) -> dict[str, Any]:
+    _expect(frame, SIM_JOINTS, _SIM_JOINTS.size)
+    v = _SIM_JOINTS.unpack(frame.payload)
+    return {"tick": v[0], "decisions": v[1], "updates": v[2], "theta_rad": list(v[3:7]), "dtheta_rad_s": list(v[7:11]),
+            "ddtheta_rad_s2": list(v[11:15])}
+
+
 PARSERS = {STATUS: parse_status, INFO: parse_info, LAYER_DATA: parse_layer_data, JOINTS_TLM: parse_joints,
-           DECISION: parse_decision}
+           DECISION: parse_decision, SIM_JOINTS: parse_sim_joints}
 
 
 __all__ = ["Frame", "BadFrame", "FrameDecoder", "encode_frame", "decode_frame", "layer_check", "PARSERS"]

@@ -111,7 +111,7 @@ class ConsoleLink:
         end = time.monotonic() + self.timeout
         while time.monotonic() < end:
             for f, parsed in self._frames():
-                if f.type in (proto.STATUS, proto.INFO, proto.LAYER_DATA) and f.seq == seq:
+                if f.type in (proto.STATUS, proto.INFO, proto.LAYER_DATA, proto.SIM_JOINTS) and f.seq == seq:
                     if f.type == proto.STATUS and parsed["code"] != proto.OK:
                         raise RobotRefused(self.refusal(type_, parsed), parsed)
                     return f, parsed

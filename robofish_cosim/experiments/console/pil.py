@@ -1,0 +1,197 @@
+"""Processor in the loop (docs/console_link.md, "Processor in the loop"): the exported firmware
+built for the Cortex-M4F runs under QEMU (mps2-an386) with its UART on a pty, the co-simulated
+pike runs here, and the two are lock-stepped over the console link's simulation commands.
+
+    elf = build_pil_image("out/firmware", "out/pil.elf")
+    result = run_pil("scenario.toml", elf)        # result.decisions: the robot's DECISION frames
+
+Each communication step the pike's u, v at the step's start go to the robot in a SIM_STEP; the
+robot samples them, decides when a swimming period has ended (the rhythm and the averaging of
+Controller.fmu), ticks its N-CPG for the step and answers with the joint commands at its end,
+which drive the pike across the step: the data flow of the SIL system `[system] order =
+["controller", "ncpg", "pike"]`.  QEMU is not real time; the robot has no timer and ticks only
+on SIM_STEP, so the loop is exact whatever QEMU's speed.
+"""
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ...cosim.fish import PikeSystem
+from ...cosim.system import CPG_INPUTS, CURRENT_INPUTS, JOINT_SIGNALS, PIKE_NCPG, SystemDescription
+from ...errors import InputError
+from ...io import console_link as proto
+from ...scenario import load_scenario
+from ..export.firmware import sources
+from .link import ConsoleLink, open_port
+
+ARM_CC = "arm-none-eabi-gcc"
+QEMU = "qemu-system-arm"
+ARM_FLAGS = ("-std=c99", "-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-Os", "-Wall",
+             "-Wextra", "-Werror", "-Wdouble-promotion", "-DNCPG_FLOAT=1", "-DRF_LINK_SIMULATION=1")
+LIBRARY = ("rf_link.c", "robofish_fw.c", "ncpg_core.c", "rf_agent.c")
+PTY_LINE = re.compile(r"char device redirected to (\S+)")
+
+
+def build_pil_image(firmware_dir: str | Path, out: str | Path) -> Path:
+    """The PIL program (firmware/cortex_m/pil_main.c) with an export's library, for mps2-an386."""
+    fw, out = Path(firmware_dir), Path(out)
+    if shutil.which(ARM_CC) is None:
+        raise InputError(f"processor in the loop needs {ARM_CC} (Debian's gcc-arm-none-eabi, libnewlib-arm-none-eabi)")
+    missing = [s for s in LIBRARY if not (fw / s).is_file()]
+    if missing:
+        raise InputError(f"{fw}: no {', '.join(missing)}: expected the folder of `robofish export-firmware`")
+    cortex_m = sources()[1] / "cortex_m"
+    cmd = [ARM_CC, *ARM_FLAGS, f"-I{fw}", f"-I{cortex_m}", "-nostartfiles", "-T", str(cortex_m / "mps2_an386.ld"),
+           *(str(fw / s) for s in LIBRARY), str(cortex_m / "startup.c"), str(cortex_m / "pil_main.c"),
+           "-o", str(out), "-lm"]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise InputError(f"{ARM_CC} failed on the PIL program: {r.stderr.strip()[:2000]}")
+    return out
+
+
+class Qemu:
+    """qemu-system-arm running `elf` on mps2-an386, UART0 on a new pty (`port`); ended on close.
+
+    A pty rather than a socket: the robot's link is a serial line, and the console opens a
+    pty as it opens a USB serial adapter (pyserial), so the host side is `robofish console`'s."""
+
+    def __init__(self, elf: str | Path, start_timeout: float = 10.0, qemu: str = QEMU):
+        if shutil.which(qemu) is None:
+            raise InputError(f"processor in the loop needs {qemu} (Debian's qemu-system-arm)")
+        self.command = [qemu, "-M", "mps2-an386", "-nographic", "-monitor", "none", "-serial", "pty",
+                        "-semihosting-config", "enable=on,target=native", "-kernel", str(elf)]
+        self.proc = subprocess.Popen(self.command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.port = None
+        end = time.monotonic() + start_timeout
+        seen = []
+        while time.monotonic() < end and self.proc.poll() is None:
+            line = self.proc.stdout.readline()   # QEMU prints the pty's path first
+            seen.append(line)
+            m = PTY_LINE.search(line)
+            if m:
+                self.port = m.group(1)
+                break
+        if self.port is None:
+            self.close()
+            raise InputError(f"{qemu} gave no pty within {start_timeout:g} s: {''.join(seen).strip()[:500]}")
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        if self.proc.stdout:
+            self.proc.stdout.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+@dataclass
+class PilResult:
+    """What a PIL run gave: the robot's decisions (parsed DECISION frames, each with the time
+    `t` of the period's end), the steps, the wall time, the SIM_STEP round trips (s)."""
+    decisions: list[dict[str, Any]] = field(default_factory=list)
+    steps: int = 0
+    wall_s: float = 0.0
+    round_trip_s: list[float] = field(default_factory=list)
+    updates: int = 0
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def pil_description(sc) -> SystemDescription:
+    """The scenario's pike with its joint inputs driven from outside (by the robot) and the
+    N-CPG instance kept, unconnected, as the SIL system keeps it."""
+    if sc.system != PIKE_NCPG and sc.system.with_files({"pike": None, "ncpg": None}) != PIKE_NCPG:
+        raise InputError(f"{sc.source}: processor in the loop runs the paper's kinematic system (no [system], "
+                         f"no servo): the robot's joint commands drive the pike's joints")
+    return SystemDescription(fmus=sc.system.fmus, connections=(),
+                             inputs=tuple(f"ncpg.{v}" for v in CPG_INPUTS) + tuple(f"pike.{v}" for v in CURRENT_INPUTS)
+                             + tuple(f"pike.{s}" for s in JOINT_SIGNALS), record=PIKE_NCPG.record)
+
+
+def run_pil(scenario: str | Path, elf: str | Path, duration: float | None = None, timeout: float = 30.0,
+            before_step: Callable[[ConsoleLink, int], None] | None = None) -> PilResult:
+    """The scenario's swim with the firmware under QEMU as its controller.
+
+    The robot starts as Controller.fmu does in the SIL system: its N-CPG at the scenario's
+    `[cpg]`, commanded to the agent's start.  `before_step(link, k)` is called before the
+    SIM_STEP of step k (a test sends bad frames there).  `timeout`: the wait for each reply
+    (a decision with online updates takes QEMU a fraction of a second)."""
+    sc = load_scenario(scenario)
+    if sc.controller.type != "fixed" or sc.controller.options or sc.schedule:
+        raise InputError(f"{sc.source}: processor in the loop: the robot is the controller; "
+                         "expected no [controller] and no [[schedule]]")
+    n_steps = int(round((duration if duration is not None else sc.duration) / sc.comm_step))
+    ticks = int(round(sc.comm_step / 1e-3))
+    if ticks < 1 or abs(ticks * 1e-3 - sc.comm_step) > 1e-12 or ticks > 1000:
+        raise InputError(f"{sc.source}: comm_step = {sc.comm_step:g}: expected a whole number of 1 ms ticks, at most 1000")
+    args = dict(sc.system_arguments(), description=pil_description(sc))
+    result = PilResult()
+    wall0 = time.perf_counter()
+    with Qemu(elf) as qemu, PikeSystem(**args) as system:
+        port = open_port(qemu.port, 115200)
+        try:
+            link = ConsoleLink(port, timeout=timeout, name=f"the robot under QEMU on {qemu.port}",
+                               on_frame=lambda f, parsed: _on_frame(f, parsed, result, system))
+            result.info = link.info()
+            link.command(proto.SIM_RESET, proto.sim_reset_payload(sc.cpg.amplitudes_deg, sc.cpg.phase_lags_deg))
+            sc.disturbances.attach(system)
+            m = system.master
+            uv = m.indices(["pike.u", "pike.v"])
+            joints = m.input_port("pike", list(JOINT_SIGNALS))
+
+            def exchange(_master=None) -> None:
+                k = m.step_index
+                if k >= n_steps:   # the master's hooks also fire after the last step: no step follows
+                    return
+                if before_step:
+                    before_step(link, k)
+                u, v = m.signals[uv]
+                t0 = time.perf_counter()
+                f, r = link.request(proto.SIM_STEP, proto.sim_step_payload(u, v, ticks))
+                result.round_trip_s.append(time.perf_counter() - t0)
+                if f.type != proto.SIM_JOINTS:
+                    raise InputError(f"{link.name}: a {proto.TYPE_NAMES.get(f.type, f.type)} reply to sim_step")
+                joints.set(r["theta_rad"] + r["dtheta_rad_s"] + r["ddtheta_rad_s2"])
+                result.updates = r["updates"]
+                result.steps += 1
+
+            exchange()
+            system.add_hook(exchange, every=1)
+            system.run(steps=n_steps, record=False)
+        finally:
+            port.close()
+    result.wall_s = time.perf_counter() - wall0
+    return result
+
+
+def _on_frame(frame, parsed, result: PilResult, system) -> None:
+    if frame.type == proto.DECISION and parsed is not None:
+        # made at the start of the step that begins at the period's end: now
+        result.decisions.append(dict(parsed, t=float(system.time)))
+
+
+def decision_table(decisions: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    """The decisions as Controller.fmu's outputs name them (action: -1 a revert)."""
+    return {"t": np.array([d["t"] for d in decisions]),
+            "action": np.array([-1 if d["reverted"] else d["greedy_action"] for d in decisions]),
+            "online_updates": np.array([d["updates"] for d in decisions]),
+            "mean_u": np.array([d["mean_u_m_s"] for d in decisions]),
+            "v_range": np.array([d["v_range_m_s"] for d in decisions]),
+            "reward": np.array([d["reward"] for d in decisions])}
