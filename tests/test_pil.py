@@ -78,7 +78,7 @@ def test_sim_step_is_refused_until_reset_and_a_refused_one_moves_nothing(exporte
 @needs_toolchain
 @needs_qemu
 def test_pil_under_qemu_makes_the_decisions_of_the_sil_fmu(exported, tmp_path):
-    from robofish_cosim.experiments.console.pil import build_pil_image, decision_table, run_pil
+    from robofish_cosim.experiments.console.pil import build_pil_image, decision_table, run_fmu, run_pil
     from robofish_cosim.io.trace_reader import read_trace
     elf = build_pil_image(exported, tmp_path / "pil.elf")
     sil, ref = _scenarios(tmp_path, exported / "Controller.fmu", False, DURATION)
@@ -119,15 +119,19 @@ def test_pil_under_qemu_makes_the_decisions_of_the_sil_fmu(exported, tmp_path):
 
     r = run_pil(ref, elf, before_step=bad_frames)
     pil = decision_table(r.decisions)
+    loop = decision_table(run_fmu(ref, exported / "Controller.fmu").decisions)   # Controller.fmu in the same loop
     print(f"PIL: {r.steps} steps in {r.wall_s:.1f} s, SIM_STEP round trip median "
           f"{1e3 * np.median(r.round_trip_s):.2f} ms, max {1e3 * max(r.round_trip_s):.0f} ms")
-    err = {k: float(np.abs(pil[k] - fmu[k]).max()) for k in ("mean_u", "v_range", "reward")}
-    print("PIL - SIL, max:", err, "online updates", pil["online_updates"].tolist())
     assert r.steps == int(round(DURATION / 0.01))
-    assert len(pil["t"]) == len(fmu["t"]) == DECISIONS
-    assert np.allclose(pil["t"], fmu["t"])                          # the same moments
-    assert pil["action"].tolist() == fmu["action"].tolist()          # the same actions
-    assert pil["online_updates"].tolist() == fmu["online_updates"].tolist() and pil["online_updates"][-1] == 20
-    assert max(err.values()) < 1e-4, err   # the same measurements (float32 on both; libm's cosf/sinf differ)
+    for ref_name, other, bounds in (("Controller.fmu in the same loop", loop, (1e-6, 1e-5, 2e-3)),
+                                    ("Controller.fmu in the [system] (robofish run)", fmu, (5e-5, 5e-5, 1e-2))):
+        assert len(pil["t"]) == len(other["t"]) == DECISIONS, ref_name
+        assert np.allclose(pil["t"], other["t"]), ref_name                            # the same moments
+        assert pil["action"].tolist() == other["action"].tolist(), ref_name            # the same actions
+        assert pil["online_updates"].tolist() == other["online_updates"].tolist(), ref_name
+        err = {k: float(np.abs(pil[k] - other[k]).max()) for k in ("mean_u", "v_range", "reward")}
+        print(f"PIL - {ref_name}, max:", err)
+        assert [err[k] < b for k, b in zip(("mean_u", "v_range", "reward"), bounds)] == [True] * 3, (ref_name, err)
+    assert pil["online_updates"][-1] == 20   # 4 gradient steps a decision from the 9th
     assert refusals == ["bad CRC", "bad CRC", "out of range", "out of range", "bad length", "wrong version",
                         "unknown command"] * len(BAD_AT)

@@ -125,6 +125,43 @@ def pil_description(sc) -> SystemDescription:
                              + tuple(f"pike.{s}" for s in JOINT_SIGNALS), record=PIKE_NCPG.record)
 
 
+def pil_scenario(scenario: str | Path):
+    """The scenario, checked for processor in the loop: the paper's kinematic system, no
+    controller or schedule of its own (the robot decides), a step of whole 1 ms ticks."""
+    sc = load_scenario(scenario)
+    if sc.controller.type != "fixed" or sc.controller.options or sc.schedule:
+        raise InputError(f"{sc.source}: processor in the loop: the robot is the controller; "
+                         "expected no [controller] and no [[schedule]]")
+    ticks = int(round(sc.comm_step / 1e-3))
+    if ticks < 1 or abs(ticks * 1e-3 - sc.comm_step) > 1e-12 or ticks > 1000:
+        raise InputError(f"{sc.source}: comm_step = {sc.comm_step:g}: expected a whole number of 1 ms ticks, at most 1000")
+    pil_description(sc)
+    return sc
+
+
+def lockstep(sc, step: Callable[[float, float, float], list[float]], duration: float | None = None) -> int:
+    """The scenario's pike (its disturbances on) with `step(t, u, v)` as its controller: called
+    before each communication step with the pike's u, v at its start t, it returns the 12
+    joint inputs (theta, dtheta, ddtheta [1..4]) the pike takes across the step.  The steps run."""
+    n_steps = int(round((duration if duration is not None else sc.duration) / sc.comm_step))
+    with PikeSystem(**dict(sc.system_arguments(), description=pil_description(sc))) as system:
+        sc.disturbances.attach(system)
+        m = system.master
+        uv = m.indices(["pike.u", "pike.v"])
+        joints = m.input_port("pike", list(JOINT_SIGNALS))
+
+        def exchange(_master=None) -> None:
+            if m.step_index >= n_steps:   # the master's hooks also fire after the last step: no step follows
+                return
+            u, v = m.signals[uv]
+            joints.set(step(float(system.time), float(u), float(v)))
+
+        exchange()
+        system.add_hook(exchange, every=1)
+        system.run(steps=n_steps, record=False)
+    return n_steps
+
+
 def run_pil(scenario: str | Path, elf: str | Path, duration: float | None = None, timeout: float = 30.0,
             before_step: Callable[[ConsoleLink, int], None] | None = None) -> PilResult:
     """The scenario's swim with the firmware under QEMU as its controller.
@@ -133,58 +170,90 @@ def run_pil(scenario: str | Path, elf: str | Path, duration: float | None = None
     `[cpg]`, commanded to the agent's start.  `before_step(link, k)` is called before the
     SIM_STEP of step k (a test sends bad frames there).  `timeout`: the wait for each reply
     (a decision with online updates takes QEMU a fraction of a second)."""
-    sc = load_scenario(scenario)
-    if sc.controller.type != "fixed" or sc.controller.options or sc.schedule:
-        raise InputError(f"{sc.source}: processor in the loop: the robot is the controller; "
-                         "expected no [controller] and no [[schedule]]")
-    n_steps = int(round((duration if duration is not None else sc.duration) / sc.comm_step))
+    sc = pil_scenario(scenario)
     ticks = int(round(sc.comm_step / 1e-3))
-    if ticks < 1 or abs(ticks * 1e-3 - sc.comm_step) > 1e-12 or ticks > 1000:
-        raise InputError(f"{sc.source}: comm_step = {sc.comm_step:g}: expected a whole number of 1 ms ticks, at most 1000")
-    args = dict(sc.system_arguments(), description=pil_description(sc))
     result = PilResult()
     wall0 = time.perf_counter()
-    with Qemu(elf) as qemu, PikeSystem(**args) as system:
+    with Qemu(elf) as qemu:
         port = open_port(qemu.port, 115200)
         try:
+            now = [0.0]
             link = ConsoleLink(port, timeout=timeout, name=f"the robot under QEMU on {qemu.port}",
-                               on_frame=lambda f, parsed: _on_frame(f, parsed, result, system))
+                               on_frame=lambda f, parsed: _on_frame(f, parsed, result, now[0]))
             result.info = link.info()
             link.command(proto.SIM_RESET, proto.sim_reset_payload(sc.cpg.amplitudes_deg, sc.cpg.phase_lags_deg))
-            sc.disturbances.attach(system)
-            m = system.master
-            uv = m.indices(["pike.u", "pike.v"])
-            joints = m.input_port("pike", list(JOINT_SIGNALS))
 
-            def exchange(_master=None) -> None:
-                k = m.step_index
-                if k >= n_steps:   # the master's hooks also fire after the last step: no step follows
-                    return
+            def step(t: float, u: float, v: float) -> list[float]:
                 if before_step:
-                    before_step(link, k)
-                u, v = m.signals[uv]
+                    before_step(link, result.steps)
+                now[0] = t
                 t0 = time.perf_counter()
                 f, r = link.request(proto.SIM_STEP, proto.sim_step_payload(u, v, ticks))
                 result.round_trip_s.append(time.perf_counter() - t0)
                 if f.type != proto.SIM_JOINTS:
                     raise InputError(f"{link.name}: a {proto.TYPE_NAMES.get(f.type, f.type)} reply to sim_step")
-                joints.set(r["theta_rad"] + r["dtheta_rad_s"] + r["ddtheta_rad_s2"])
                 result.updates = r["updates"]
                 result.steps += 1
+                return r["theta_rad"] + r["dtheta_rad_s"] + r["ddtheta_rad_s2"]
 
-            exchange()
-            system.add_hook(exchange, every=1)
-            system.run(steps=n_steps, record=False)
+            lockstep(sc, step, duration)
         finally:
             port.close()
     result.wall_s = time.perf_counter() - wall0
     return result
 
 
-def _on_frame(frame, parsed, result: PilResult, system) -> None:
+def run_fmu(scenario: str | Path, fmu: str | Path, duration: float | None = None) -> PilResult:
+    """The same loop with Controller.fmu (fmpy) in the robot's place: the SIL reference of a
+    PIL run, the pike coupled to its controller exactly as `run_pil` couples it."""
+    import tempfile
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    sc = pil_scenario(scenario)
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    result = PilResult()
+    wall0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as unzipped:
+        s = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu), unzipped), modelIdentifier="Controller",
+                      instanceName="controller")
+        s.instantiate()
+        try:
+            s.setupExperiment(startTime=0.0)
+            s.setReal([vr[f"cpg_amplitude_deg[{i + 1}]"] for i in range(4)] + [vr[f"cpg_phase_lag_deg[{i + 1}]"]
+                                                                               for i in range(3)],
+                      list(sc.cpg.amplitudes_deg) + list(sc.cpg.phase_lags_deg))
+            s.enterInitializationMode()
+            s.exitInitializationMode()
+            joints = [vr[n] for n in JOINT_SIGNALS]
+            ints = [vr[n] for n in ("decisions", "action", "online_updates", "reverted")]
+            reals = [vr[n] for n in ("mean_u", "v_range", "reward")]
+
+            def step(t: float, u: float, v: float) -> list[float]:
+                s.setReal([vr["u"], vr["v"]], [u, v])
+                s.doStep(t, sc.comm_step)
+                n, action, updates, reverted = s.getInteger(ints)
+                if n != len(result.decisions):
+                    mean_u, v_range, reward = s.getReal(reals)
+                    result.decisions.append({"t": t, "greedy_action": action, "reverted": bool(reverted),
+                                             "updates": updates, "mean_u_m_s": mean_u, "v_range_m_s": v_range,
+                                             "reward": reward})
+                result.steps += 1
+                result.updates = updates
+                return s.getReal(joints)
+
+            lockstep(sc, step, duration)
+            s.terminate()
+        finally:
+            s.freeInstance()
+    result.wall_s = time.perf_counter() - wall0
+    return result
+
+
+def _on_frame(frame, parsed, result: PilResult, t: float) -> None:
     if frame.type == proto.DECISION and parsed is not None:
-        # made at the start of the step that begins at the period's end: now
-        result.decisions.append(dict(parsed, t=float(system.time)))
+        # made at the start of the step that begins at the period's end, t
+        result.decisions.append(dict(parsed, t=t))
 
 
 def decision_table(decisions: list[dict[str, Any]]) -> dict[str, np.ndarray]:
