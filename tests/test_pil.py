@@ -6,6 +6,8 @@ link meanwhile are refused and change nothing; a flight build (no RF_LINK_SIMULA
 simulation commands."""
 from __future__ import annotations
 
+import os
+import struct
 import subprocess
 
 import numpy as np
@@ -14,7 +16,7 @@ import pytest
 from firmware_lib import FW_SOURCES, HOST_FLAGS
 from robofish_cosim.cli import main as cli_main
 from robofish_cosim.io import console_link as L
-from test_console_link import Robot, _frame_with
+from test_console_link import ROOT, SANITIZER_ENV, SANITIZERS, Robot, _frame_with
 from test_firmware_arm import needs_qemu, needs_toolchain
 from test_firmware_fmu import AGENT, PAPER, _scenarios
 
@@ -75,6 +77,36 @@ def test_sim_step_is_refused_until_reset_and_a_refused_one_moves_nothing(exporte
     assert L.parse_sim_joints(reply)["tick"] == 20
 
 
+def test_simulation_streams_under_asan_and_ubsan(exported, tmp_path):
+    """tests/c/pil_feed.c on the simulation build with the sanitizers: 1 400 good steps
+    (two decisions), then 300 rounds of hostile SIM_STEPs, torn frames and noise, each
+    followed by a good step and a ping; every one answered."""
+    exe = tmp_path / "console_feed_sim"
+    r = subprocess.run(["gcc", "-std=c99", "-O1", "-g", "-Wall", "-Wextra", "-Werror", "-DNCPG_FLOAT=1",
+                        "-DRF_LINK_SIMULATION=1", *SANITIZERS, f"-I{exported}", str(ROOT / "tests" / "c" / "pil_feed.c"),
+                        *(str(exported / s) for s in (*FW_SOURCES, "rf_link.c")), "-o", str(exe), "-lm"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    rng = np.random.default_rng(5)
+    stream = bytearray(L.encode_frame(L.SIM_RESET, 1, L.sim_reset_payload(PAPER[:4], PAPER[4:])))
+    for k in range(1400):
+        stream += L.encode_frame(L.SIM_STEP, k, _step(0.4 + 0.01 * np.sin(k), 0.1 * np.sin(0.0628 * k)))
+    for k in range(300):
+        u, v = (float(x) for x in rng.choice([0.3, -9.9, 10.5, np.nan, np.inf, 1e300, -0.0], 2))
+        bad = _frame_with(L.SIM_STEP, struct.pack("<ddH", u, v, int(rng.integers(0, 65536))))
+        noise = rng.integers(0, 256, int(rng.integers(0, 300)), dtype=np.uint8).tobytes()
+        stream += bad + bad[:int(rng.integers(1, len(bad)))] + noise
+        stream += L.encode_frame(L.SIM_STEP, 5000 + k, _step()) + L.encode_frame(L.PING, 1000 + k)
+    r = subprocess.run([str(exe)], input=bytes(stream), capture_output=True, env=dict(os.environ, **SANITIZER_ENV))
+    err = r.stderr.decode()
+    assert r.returncode == 0 and "runtime error" not in err and "Sanitizer" not in err, err[-3000:]
+    frames = [f for f in L.FrameDecoder().feed(r.stdout) if isinstance(f, L.Frame)]
+    assert sorted(f.seq for f in frames if f.type == L.INFO) == list(range(1000, 1300))
+    steps = sorted(f.seq for f in frames if f.type == L.SIM_JOINTS)
+    assert steps[:1400] == list(range(1400)) and set(range(5000, 5300)) <= set(steps)
+    assert sum(f.type == L.DECISION for f in frames) >= 2
+
+
 @needs_toolchain
 @needs_qemu
 def test_pil_under_qemu_makes_the_decisions_of_the_sil_fmu(exported, tmp_path):
@@ -121,7 +153,7 @@ def test_pil_under_qemu_makes_the_decisions_of_the_sil_fmu(exported, tmp_path):
     pil = decision_table(r.decisions)
     loop = decision_table(run_fmu(ref, exported / "Controller.fmu").decisions)   # Controller.fmu in the same loop
     print(f"PIL: {r.steps} steps in {r.wall_s:.1f} s, SIM_STEP round trip median "
-          f"{1e3 * np.median(r.round_trip_s):.2f} ms, max {1e3 * max(r.round_trip_s):.0f} ms")
+          f"{1e3 * np.median(r.round_trip_s):.2f} ms, max {1e3 * max(r.round_trip_s):.0f} ms, QEMU CPU {r.qemu_cpu_s:.1f} s")
     assert r.steps == int(round(DURATION / 0.01))
     for ref_name, other, bounds in (("Controller.fmu in the same loop", loop, (1e-6, 1e-5, 2e-3)),
                                     ("Controller.fmu in the [system] (robofish run)", fmu, (5e-5, 5e-5, 1e-2))):

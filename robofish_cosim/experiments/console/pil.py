@@ -15,6 +15,7 @@ on SIM_STEP, so the loop is exact whatever QEMU's speed.
 from __future__ import annotations
 
 import re
+import resource
 import shutil
 import subprocess
 import time
@@ -30,7 +31,7 @@ from ...errors import InputError
 from ...io import console_link as proto
 from ...scenario import load_scenario
 from ..export.firmware import sources
-from .link import ConsoleLink, open_port
+from .link import ConsoleLink, RobotRefused, open_port
 
 ARM_CC = "arm-none-eabi-gcc"
 QEMU = "qemu-system-arm"
@@ -112,6 +113,8 @@ class PilResult:
     round_trip_s: list[float] = field(default_factory=list)
     updates: int = 0
     info: dict[str, Any] = field(default_factory=dict)
+    qemu_cpu_s: float = 0.0
+    """CPU time QEMU used (user + system; 0 for run_fmu)."""
 
 
 def pil_description(sc) -> SystemDescription:
@@ -174,6 +177,7 @@ def run_pil(scenario: str | Path, elf: str | Path, duration: float | None = None
     ticks = int(round(sc.comm_step / 1e-3))
     result = PilResult()
     wall0 = time.perf_counter()
+    cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     with Qemu(elf) as qemu:
         port = open_port(qemu.port, 115200)
         try:
@@ -181,7 +185,13 @@ def run_pil(scenario: str | Path, elf: str | Path, duration: float | None = None
             link = ConsoleLink(port, timeout=timeout, name=f"the robot under QEMU on {qemu.port}",
                                on_frame=lambda f, parsed: _on_frame(f, parsed, result, now[0]))
             result.info = link.info()
-            link.command(proto.SIM_RESET, proto.sim_reset_payload(sc.cpg.amplitudes_deg, sc.cpg.phase_lags_deg))
+            try:
+                link.command(proto.SIM_RESET, proto.sim_reset_payload(sc.cpg.amplitudes_deg, sc.cpg.phase_lags_deg))
+            except RobotRefused as e:
+                if e.status["code"] != proto.UNKNOWN_COMMAND:
+                    raise
+                raise InputError(f"{elf}: the firmware has no simulation mode (built without "
+                                 "-DRF_LINK_SIMULATION=1; build_pil_image builds it with)") from None
 
             def step(t: float, u: float, v: float) -> list[float]:
                 if before_step:
@@ -199,6 +209,8 @@ def run_pil(scenario: str | Path, elf: str | Path, duration: float | None = None
             lockstep(sc, step, duration)
         finally:
             port.close()
+    cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    result.qemu_cpu_s = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
     result.wall_s = time.perf_counter() - wall0
     return result
 
