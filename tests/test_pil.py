@@ -83,7 +83,8 @@ def test_simulation_streams_under_asan_and_ubsan(exported, tmp_path):
     followed by a good step and a ping; every one answered."""
     exe = tmp_path / "console_feed_sim"
     r = subprocess.run(["gcc", "-std=c99", "-O1", "-g", "-Wall", "-Wextra", "-Werror", "-DNCPG_FLOAT=1",
-                        "-DRF_LINK_SIMULATION=1", *SANITIZERS, f"-I{exported}", str(ROOT / "tests" / "c" / "pil_feed.c"),
+                        "-DRF_LINK_SIMULATION=1", *SANITIZERS, f"-I{exported}",
+                        str(ROOT / "tests" / "c" / "pil_feed.c"),
                         *(str(exported / s) for s in (*FW_SOURCES, "rf_link.c")), "-o", str(exe), "-lm"],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
@@ -153,7 +154,8 @@ def test_pil_under_qemu_makes_the_decisions_of_the_sil_fmu(exported, tmp_path):
     pil = decision_table(r.decisions)
     loop = decision_table(run_fmu(ref, exported / "Controller.fmu").decisions)   # Controller.fmu in the same loop
     print(f"PIL: {r.steps} steps in {r.wall_s:.1f} s, SIM_STEP round trip median "
-          f"{1e3 * np.median(r.round_trip_s):.2f} ms, max {1e3 * max(r.round_trip_s):.0f} ms, QEMU CPU {r.qemu_cpu_s:.1f} s")
+          f"{1e3 * np.median(r.round_trip_s):.2f} ms, max {1e3 * max(r.round_trip_s):.0f} ms, "
+          f"QEMU CPU {r.qemu_cpu_s:.1f} s")
     assert r.steps == int(round(DURATION / 0.01))
     for ref_name, other, bounds in (("Controller.fmu in the same loop", loop, (1e-6, 1e-5, 2e-3)),
                                     ("Controller.fmu in the [system] (robofish run)", fmu, (5e-5, 5e-5, 1e-2))):
@@ -167,3 +169,22 @@ def test_pil_under_qemu_makes_the_decisions_of_the_sil_fmu(exported, tmp_path):
     assert pil["online_updates"][-1] == 20   # 4 gradient steps a decision from the 9th
     assert refusals == ["bad CRC", "bad CRC", "out of range", "out of range", "bad length", "wrong version",
                         "unknown command"] * len(BAD_AT)
+
+
+@needs_toolchain
+@needs_qemu
+def test_robofish_pil_runs_and_compares_with_the_fmu_and_bad_input_is_one_line(exported, tmp_path, capsys):
+    sc = tmp_path / "swim.toml"
+    sc.write_text('name = "pil"\nconfiguration = "paper"\nduration = 10.01\n')
+    assert cli_main(["pil", str(sc), "--firmware", str(exported), "--compare-fmu"]) == 0
+    out = capsys.readouterr().out
+    assert "decision 1 at 10.00 s: action " in out and "1001 steps in " in out
+    assert "Controller.fmu in the same loop: 1 decisions, the same actions and updates" in out
+    servo = tmp_path / "servo.toml"
+    servo.write_text('name = "pil"\nconfiguration = "paper"\nduration = 1.0\nservo = "standard"\n')
+    for args, expected in ((["pil", str(servo), "--firmware", str(exported)], "the paper's kinematic system"),
+                           (["pil", str(sc), "--firmware", str(tmp_path)], "expected the folder of `robofish export-firmware`"),
+                           (["pil", str(sc), "--firmware", str(exported), "--duration", "-1"], "--duration -1")):
+        assert cli_main(args) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and expected in err, err

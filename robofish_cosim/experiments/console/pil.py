@@ -137,7 +137,8 @@ def pil_scenario(scenario: str | Path):
                          "expected no [controller] and no [[schedule]]")
     ticks = int(round(sc.comm_step / 1e-3))
     if ticks < 1 or abs(ticks * 1e-3 - sc.comm_step) > 1e-12 or ticks > 1000:
-        raise InputError(f"{sc.source}: comm_step = {sc.comm_step:g}: expected a whole number of 1 ms ticks, at most 1000")
+        raise InputError(f"{sc.source}: comm_step = {sc.comm_step:g}: expected a whole number of 1 ms ticks, "
+                         "at most 1000")
     pil_description(sc)
     return sc
 
