@@ -173,7 +173,8 @@ def test_pil_under_qemu_makes_the_decisions_of_the_sil_fmu(exported, tmp_path):
 
 @needs_toolchain
 @needs_qemu
-def test_robofish_pil_runs_and_compares_with_the_fmu_and_bad_input_is_one_line(exported, tmp_path, capsys):
+def test_robofish_pil_runs_and_compares_with_the_fmu_and_bad_input_is_one_line(exported, tmp_path, capsys,
+                                                                                 monkeypatch):
     sc = tmp_path / "swim.toml"
     sc.write_text('name = "pil"\nconfiguration = "paper"\nduration = 10.01\n')
     assert cli_main(["pil", str(sc), "--firmware", str(exported), "--compare-fmu"]) == 0
@@ -188,3 +189,10 @@ def test_robofish_pil_runs_and_compares_with_the_fmu_and_bad_input_is_one_line(e
         assert cli_main(args) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and expected in err, err
+    # a flight image (no RF_LINK_SIMULATION) under QEMU: the PIL run says so in one line
+    from robofish_cosim.errors import InputError
+    from robofish_cosim.experiments.console import pil as pil_module
+    monkeypatch.setattr(pil_module, "ARM_FLAGS", tuple(f for f in pil_module.ARM_FLAGS if "SIMULATION" not in f))
+    flight = pil_module.build_pil_image(exported, tmp_path / "flight.elf")
+    with pytest.raises(InputError, match="the firmware has no simulation mode"):
+        pil_module.run_pil(sc, flight)

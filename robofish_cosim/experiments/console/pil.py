@@ -31,7 +31,7 @@ from ...errors import InputError
 from ...io import console_link as proto
 from ...scenario import load_scenario
 from ..export.firmware import sources
-from .link import ConsoleLink, RobotRefused, open_port
+from .link import ConsoleLink, LinkTimeout, RobotRefused, open_port
 
 ARM_CC = "arm-none-eabi-gcc"
 QEMU = "qemu-system-arm"
@@ -199,7 +199,13 @@ def run_pil(scenario: str | Path, elf: str | Path, duration: float | None = None
                     before_step(link, result.steps)
                 now[0] = t
                 t0 = time.perf_counter()
-                f, r = link.request(proto.SIM_STEP, proto.sim_step_payload(u, v, ticks))
+                try:
+                    f, r = link.request(proto.SIM_STEP, proto.sim_step_payload(u, v, ticks))
+                except LinkTimeout:
+                    if qemu.proc.poll() is not None:   # the guest faulted (startup.c exits through semihosting)
+                        raise InputError(f"{elf}: QEMU ended (status {qemu.proc.returncode}) at step "
+                                         f"{result.steps}, t = {t:g} s") from None
+                    raise
                 result.round_trip_s.append(time.perf_counter() - t0)
                 if f.type != proto.SIM_JOINTS:
                     raise InputError(f"{link.name}: a {proto.TYPE_NAMES.get(f.type, f.type)} reply to sim_step")
