@@ -133,7 +133,7 @@ def test_pil_under_qemu_makes_the_decisions_of_the_sil_fmu(exported, tmp_path):
         assert ticks == 10 * k
         good = L.encode_frame(L.SIM_STEP, 999, _step())
         i = next(j for j in range(8, len(good)) if good[j] not in (0, 0x10))
-        wires = [good[:-1][:12] + b"\0",                                   # torn: half a frame, then the next 0x00
+        wires = [good[:12] + b"\0",                                          # torn: half a frame, then the next 0x00
                  good[:i] + bytes([good[i] ^ 0x10]) + good[i + 1:],       # a flipped bit: bad CRC
                  _frame_with(L.SIM_STEP, _step(u=float("inf"))), _frame_with(L.SIM_STEP, _step(ticks=11)),
                  _frame_with(L.SIM_STEP, _step()[:10]), _frame_with(L.SIM_STEP, _step(), version=0),
