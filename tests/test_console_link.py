@@ -503,7 +503,7 @@ def test_ctrl_c_while_listening_still_stops_the_robot_and_finishes_the_trace(fir
             line = console.stdout.readline()
             assert line or console.poll() is None, console.stderr.read()
         console.send_signal(signal.SIGINT)
-        _, err = console.communicate(timeout=30)
+        _, err = console.communicate(timeout=90)  # generous: one run on a loaded machine took over 30 s
         assert console.returncode == 130 and "interrupted; the robot was sent stop" in err, err
         r = subprocess.run([sys.executable, "-m", "robofish_cosim.cli", "console", "--port", port],
                            capture_output=True, text=True, env=env, timeout=60)
