@@ -150,6 +150,148 @@ def test_fmu_state_round_trips_and_hostile_states_are_refused(controller_fmu, tm
         x.freeInstance()
 
 
+OFFSETS = r"""
+#include <stddef.h>
+#include "rf_fmu.c"
+int main(void) {
+    printf("%zu %zu %zu %zu %zu %zu %zu\n", offsetof(SimState, c.record.count), offsetof(SimState, c.record.params),
+           offsetof(SimState, c.cpg.b), offsetof(SimState, c.cpg.db), offsetof(SimState, steps),
+           offsetof(SimState, periods), sizeof(SimState));
+    return 0;
+}
+"""
+
+
+@pytest.fixture(scope="module")
+def offsets(controller_fmu, tmp_path_factory) -> dict[str, int]:
+    """Where SimState (rf_fmu.c) keeps the fields the crafted states change, from the compiler."""
+    import subprocess
+    from robofish_cosim.experiments.export.fmu import fmi_headers
+    d, fw = tmp_path_factory.mktemp("offsets"), controller_fmu.parent
+    (d / "off.c").write_text(OFFSETS)
+    subprocess.run(["gcc", "-std=c99", "-DNCPG_FLOAT=1", '-DRF_FMU_GUID="x"', f"-I{ROOT / 'firmware' / 'fmu'}",
+                    f"-I{fmi_headers()}", f"-I{fw}", str(d / "off.c"), *(str(fw / n) for n in
+                    ("robofish_fw.c", "ncpg_core.c", "rf_agent.c")), "-lm", "-o", str(d / "off")], check=True)
+    v = [int(x) for x in subprocess.run([str(d / "off")], capture_output=True, text=True, check=True).stdout.split()]
+    return dict(zip(("count", "params", "b", "db", "steps", "periods", "size"), v))
+
+
+def _crafted(blob: bytes, changes) -> bytes:
+    """`blob` with (format, SimState offset, value) packed into its state, the checksum made right."""
+    body = bytearray(blob[:-4])
+    for fmt, off, value in changes:
+        struct.pack_into(fmt, body, 80 + off, value)
+    return bytes(body) + struct.pack("<I", zlib.crc32(bytes(body)))
+
+
+def test_crafted_states_with_a_right_checksum_are_refused(controller_fmu, offsets, tmp_path):
+    """States well formed, checksum right, content no run can leave: a best-record entry
+    outside [0, 60] deg or with amplitudes decreasing, filtered offsets at 3e38, counters
+    beyond 2^30.  And a state at the counters' bound is taken, its step refused (error phase),
+    what the FMU then holds still a state it takes: an accepted state never leads to a refused one."""
+    s = _slave(controller_fmu, tmp_path)
+    _run(s, 0, 3000)
+    blob = bytes(s.serializeFMUstate(s.getFMUstate()))
+    assert len(blob) == 80 + offsets["size"] + 4
+    o = offsets
+    assert struct.unpack_from("<i", blob, 80 + o["count"])[0] >= 1  # 7 decisions: the record holds some
+    a0, a1 = struct.unpack_from("<2f", blob, 80 + o["params"])
+    assert 0 <= a0 <= a1 <= 60
+    s.deSerializeFMUstate(_crafted(blob, [("<f", o["params"], a0)]))  # the crafting itself is harmless
+    big = 2 ** 30
+    for changes in ([("<f", o["params"], 61.0)], [("<f", o["params"], -1.0)],
+                    [("<f", o["params"], a1 + 1.0)] if a1 < 59 else [("<2f", o["params"], 50.0, 40.0)],
+                    [("<f", o["b"], 3e38)], [("<f", o["db"], 3e38)], [("<f", o["db"] + 12, -3e38)],
+                    [("<i", o["steps"], big + 1)], [("<i", o["periods"], big + 1)], [("<i", o["steps"], -1)]):
+        with pytest.raises(FMICallException):
+            s.deSerializeFMUstate(_crafted(blob, changes))
+    # at the bound: one step to it, then fmi2DoStep refuses with fmi2Error instead of leaving a state
+    near = s.deSerializeFMUstate(_crafted(blob, [("<i", o["steps"], big - 1)]))
+    s.setFMUstate(near)
+    s.setReal([0, 1], [0.45, 0.05])
+    s.doStep(30.0, 0.01)
+    at_bound = s.getFMUstate()
+    assert struct.unpack_from("<i", bytes(s.serializeFMUstate(at_bound)), 80 + o["steps"])[0] == big
+    before = s.getReal(list(range(25))) + s.getInteger([0, 1, 2, 3])
+    with pytest.raises(FMICallException):
+        s.doStep(30.01, 0.01)
+    # the error phase: getters and the state functions still work, the values are the step's before
+    assert s.getReal(list(range(25))) + s.getInteger([0, 1, 2, 3]) == before
+    st = s.getFMUstate()
+    again = s.deSerializeFMUstate(bytes(s.serializeFMUstate(st)))  # what it holds is a state it takes
+    s.freeFMUstate(st)
+    s.freeFMUstate(again)
+    with pytest.raises(FMICallException):
+        s.doStep(30.01, 0.01)  # no step in the error phase
+    s.reset()  # and back to work
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.setFMUstate(at_bound)
+    s.exitInitializationMode()
+    with pytest.raises(FMICallException):
+        s.doStep(30.01, 0.01)
+    s.freeInstance()
+
+
+def test_a_state_set_in_initialisation_mode_survives_exit_initialization_mode(controller_fmu, tmp_path):
+    s = _slave(controller_fmu, tmp_path)
+    _run(s, 0, 3000)
+    blob = bytes(s.serializeFMUstate(s.getFMUstate()))
+    future = _run(s, 3000, 3600)
+    md = read_model_description(str(controller_fmu))
+    o = FMU2Slave(guid=md.guid, unzipDirectory=str(tmp_path / "c"), modelIdentifier="Controller", instanceName="o")
+    o.instantiate()
+    o.setupExperiment(startTime=0.0)
+    o.enterInitializationMode()
+    o.setFMUstate(o.deSerializeFMUstate(blob))
+    o.exitInitializationMode()  # keeps the state: the replay buffer, the decisions go on from 30 s
+    assert np.array_equal(_run(o, 3000, 3600), future)
+    for x in (s, o):
+        x.terminate()
+        x.freeInstance()
+
+
+def test_only_the_fmi_functions_are_exported(controller_fmu, tmp_path):
+    """-fvisibility=hidden: two Controller.fmu builds loaded RTLD_GLOBAL in one process cannot
+    bind to each other's firmware (rf_*, ncpg_*): only fmi2* is exported."""
+    nm = shutil.which("nm")
+    if nm is None:
+        pytest.skip("no nm")
+    import subprocess
+    with zipfile.ZipFile(controller_fmu) as z:
+        so = tmp_path / "Controller.so"
+        so.write_bytes(z.read("binaries/linux64/Controller.so"))
+    out = subprocess.run([nm, "-D", "--defined-only", str(so)], capture_output=True, text=True, check=True).stdout
+    names = [line.split()[-1] for line in out.splitlines() if line.split() and line.split()[-2] in "TtDdBbRr"]
+    assert "fmi2DoStep" in names and "fmi2Instantiate" in names
+    assert [n for n in names if not n.startswith("fmi2")] == []
+
+
+def test_instantiate_says_why_it_refuses_an_instance_name(controller_fmu, tmp_path):
+    from fmpy import calloc, free
+    from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CallbackAllocateMemoryTYPE, \
+        fmi2CallbackFreeMemoryTYPE
+    md = read_model_description(str(controller_fmu))
+    d = tmp_path / "c"
+    with zipfile.ZipFile(controller_fmu) as z:
+        z.extractall(d)
+    s = FMU2Slave(guid=md.guid, unzipDirectory=str(d), modelIdentifier="Controller", instanceName="x")
+    logged = []
+
+    def logger(env, name, status, category, message, *args):
+        logged.append(message.decode())
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(logger)
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    for name in (b"", b"n" * 1025):
+        assert not s.fmi2Instantiate(name, 1, md.guid.encode(), b"", cb, 0, 0)
+    assert len(logged) == 2 and all("instance name" in m for m in logged), logged
+    c = s.fmi2Instantiate(b"n" * 1024, 1, md.guid.encode(), b"", cb, 0, 0)
+    assert c and logged == logged[:2]
+    s.fmi2FreeInstance(c)
+
+
 def _scenarios(tmp: Path, fmu: Path, servo: bool, duration: float) -> tuple[Path, Path]:
     """(the [system] scenario with Controller.fmu in the loop, the same swim for `robofish adapt`).
     servo: the standard servos between the commands and the torque-driven pike (SERVO_SYSTEM,

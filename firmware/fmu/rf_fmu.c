@@ -34,6 +34,12 @@ enum {
 };
 enum { VR_DECISIONS = 0, VR_ACTION = 1, VR_UPDATES = 2, VR_REVERTED = 3, VR_INPUT_TIMING = 4, N_INTEGER = 5 };
 
+/* counters that a run increments (steps, periods, decisions, online updates, the best
+ * record's decisions): a state holding one beyond this is refused, and fmi2DoStep refuses
+ * a step that would take one beyond it, so an accepted state never leads to a refused one
+ * and the increments never overflow */
+#define COUNTER_MAX 0x40000000
+
 typedef enum { PHASE_INSTANTIATED, PHASE_INIT, PHASE_STEP, PHASE_TERMINATED, PHASE_ERROR } Phase;
 
 /* Everything the FMU state holds: plain data, no pointers. */
@@ -137,7 +143,14 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     (void)location;
     (void)visible;
     if (cb == NULL || cb->allocateMemory == NULL || cb->freeMemory == NULL) return NULL;
-    if (name == NULL || name[0] == '\0' || strlen(name) > 1024) return NULL;
+    size_t name_len = 0;
+    while (name != NULL && name_len <= 1024 && name[name_len] != '\0') name_len++;
+    if (name_len == 0 || name_len > 1024) {
+        if (cb->logger) cb->logger(cb->componentEnvironment, "Controller", fmi2Error, "logStatusError",
+                                   "fmi2Instantiate: the instance name must be 1 to 1024 characters (%s)",
+                                   name == NULL ? "NULL" : name[0] == '\0' ? "empty" : "too long");
+        return NULL;
+    }
     if (type != fmi2CoSimulation || guid == NULL || strcmp(guid, RF_FMU_GUID) != 0) {
         if (cb->logger) cb->logger(cb->componentEnvironment, name, fmi2Error, "logStatusError",
                                    "fmi2Instantiate: %s", type != fmi2CoSimulation ? "only co-simulation"
@@ -412,6 +425,12 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
     }
     refresh_outputs(s);
     if (s->input_timing == 1) add_sample(s);  /* u, v: the pike at t + h; the period's decision in the next step */
+    if (s->steps >= COUNTER_MAX || s->periods > COUNTER_MAX || s->decisions > COUNTER_MAX ||
+        s->c.learner.updates > COUNTER_MAX || s->c.record.decisions > COUNTER_MAX) {
+        *s = before;
+        in->phase = PHASE_ERROR;
+        return fail(in, "fmi2DoStep: refused, a step counter would pass 2^30 (the bound of a valid FMU state)");
+    }
     s->steps++;
     s->time = t + h;
     return status;
@@ -497,9 +516,6 @@ static int feasible_params(const float *p) {
     return 1;
 }
 
-/* counters that a run increments: below this, 2^31 - 1 cannot be reached by a state this FMU
- * leaves behind in any plausible run, and the increments never overflow */
-#define COUNTER_MAX 0x40000000
 
 static int in_space(const float *obs) {
     for (int i = 0; i < RF_OBS_DIM; i++)
