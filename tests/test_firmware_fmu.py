@@ -418,3 +418,33 @@ def test_sanitized_fmu_survives_wrong_calls_and_hostile_states(controller_fmu, t
     assert r.returncode == 0 and "runtime error" not in r.stderr and "AddressSanitizer" not in r.stderr, \
         r.stderr[-3000:]
     assert "refused 12 " in r.stdout, (r.stdout, r.stderr[-2000:])
+
+
+def _tree(d: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(d)): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()}
+
+
+def test_a_missing_or_failing_gcc_changes_nothing_on_disk(controller_fmu, tmp_path, monkeypatch, capsys):
+    """export-firmware --fmu compiles before it opens the output folder: the previous export
+    stays as it was (nothing moved to previous/, no temporary file), a new folder is not made;
+    the error names gcc's first "error:" line."""
+    out = tmp_path / "fw"
+    shutil.copytree(controller_fmu.parent, out)
+    before = _tree(out)
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    fake = bin_dir / "gcc"
+    fake.write_text("#!/bin/sh\necho 'In file included from rf_fmu.c:1:' >&2\n"
+                    "echo 'rf_fmu.c:7:3: error: the fake compiler refuses' >&2\nexit 1\n")
+    fake.chmod(0o755)
+    args = ["export-firmware", "--agent", str(AGENT), "--fmu", "--out"]
+    monkeypatch.setenv("PATH", str(bin_dir))
+    for where in (out, tmp_path / "new"):
+        capsys.readouterr()
+        assert cli_main(args + [str(where)]) != 0
+        err = capsys.readouterr().err
+        assert "gcc failed: rf_fmu.c:7:3: error: the fake compiler refuses" in err and "Traceback" not in err, err
+    fake.unlink()  # no gcc at all
+    assert cli_main(args + [str(out)]) != 0
+    assert "gcc not found" in capsys.readouterr().err
+    assert _tree(out) == before and not (tmp_path / "new").exists()

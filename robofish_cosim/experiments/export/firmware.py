@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tempfile
 import tomllib
 import zlib
 from pathlib import Path
@@ -32,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from ...errors import InputError
-from ...outputs import OutputFolder, write_text
+from ...outputs import OutputFolder, write_bytes, write_text
 from ...paths import source_checkout
 from ...task.objective import DEFAULT_NEGATIVE_SPEED_PENALTY, DEFAULT_STEP_DEG, N_ACTIONS, NO_OP, OBS_HIGH, OBS_LOW
 from ...task.paper import MAX_DEG, PAPER_AMPLITUDES_DEG, PAPER_PHASE_LAGS_DEG
@@ -247,16 +248,22 @@ def export_firmware(agent: str | Path, out_dir: str | Path, online_learning: boo
                          "[0, 60] deg, amplitudes non-decreasing")
     generated = agent_sources(agent_path, ncpg_dir, online_learning, seed, (amps, lags), joint_speed_limit)
     generated.update(example_files(agent_path, fw_dir, _online_settings(ckpt, agent_path, seed)[0]))
+    sources_out = {name: ((ncpg_dir if name.startswith("ncpg") else fw_dir) / name).read_text() for name in COPIED}
+    sources_out.update(generated)
     files = []
-    with OutputFolder(out_dir, FIRMWARE_OUTPUTS + (FMU_OUTPUTS if fmu else ())) as folder:
-        for name in COPIED:
-            src = (ncpg_dir if name.startswith("ncpg") else fw_dir) / name
-            files.append(write_text(folder.path / name, src.read_text()))
-        for name, text in generated.items():
-            (folder.path / name).parent.mkdir(exist_ok=True)
-            files.append(write_text(folder.path / name, text))
-        if fmu:
+    with tempfile.TemporaryDirectory(prefix="rf_fw_") as tmp:
+        fmu_built = None
+        if fmu:  # compiled before the output folder is touched: a failing gcc changes nothing there
             from .fmu import FMU_NAME, build_fmu
-            files.append(build_fmu(folder.path, folder.path / FMU_NAME, agent_path.name, seed,
-                                   [float(v) for v in (*amps, *lags)]))
+            for name, text in sources_out.items():
+                (Path(tmp) / name).parent.mkdir(parents=True, exist_ok=True)
+                (Path(tmp) / name).write_text(text)
+            fmu_built = build_fmu(Path(tmp), Path(tmp) / FMU_NAME, agent_path.name, seed,
+                                  [float(v) for v in (*amps, *lags)])
+        with OutputFolder(out_dir, FIRMWARE_OUTPUTS + (FMU_OUTPUTS if fmu else ())) as folder:
+            for name, text in sources_out.items():
+                (folder.path / name).parent.mkdir(exist_ok=True)
+                files.append(write_text(folder.path / name, text))
+            if fmu_built is not None:
+                files.append(write_bytes(folder.path / fmu_built.name, fmu_built.read_bytes()))
     return files

@@ -20,6 +20,7 @@ from pathlib import Path
 from xml.sax.saxutils import escape
 
 from ...errors import InputError
+from ...outputs import atomic_path
 
 MODEL_NAME = "Controller"
 FMU_NAME = f"{MODEL_NAME}.fmu"
@@ -127,6 +128,13 @@ def model_description(guid: str, agent: str, seed: int, start: list[float], step
 """
 
 
+def gcc_error(stderr: str, returncode: int) -> str:
+    """The line of gcc's output that says what is wrong: the first with "error:", else the first."""
+    lines = [line.strip() for line in (stderr or "").splitlines() if line.strip()]
+    errors = [line for line in lines if "error:" in line]
+    return (errors or lines or [f"exit status {returncode}"])[0]
+
+
 def build_fmu(firmware_dir: Path, out: Path, agent: str, seed: int, start: list[float],
               extra_flags: tuple[str, ...] = ()) -> Path:
     """Compile the firmware library in `firmware_dir` (export_firmware's output) with the
@@ -146,16 +154,14 @@ def build_fmu(firmware_dir: Path, out: Path, agent: str, seed: int, start: list[
         except FileNotFoundError:
             raise InputError("export-firmware --fmu: gcc not found: expected a C compiler on PATH") from None
         if r.returncode != 0:
-            raise InputError(f"export-firmware --fmu: gcc failed: {r.stderr.strip().splitlines()[0] if r.stderr else r.returncode}")
-        staged = out.with_name(f".{out.name}.tmp")
-        with zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as z:
-            z.writestr("modelDescription.xml", model_description(guid, agent, seed, start))
-            z.write(lib, f"binaries/linux64/{MODEL_NAME}.so")
-            for f in (wrapper, *srcs, *headers):
-                z.write(f, f"sources/{f.name}")
-        problems = fmpy.validation.validate_fmu(str(staged))
-        if problems:
-            staged.unlink()
-            raise InputError(f"export-firmware --fmu: fmpy refused {out.name}: {problems[0]}")
-        staged.replace(out)
+            raise InputError(f"export-firmware --fmu: gcc failed: {gcc_error(r.stderr, r.returncode)}")
+        with atomic_path(out) as staged:  # the project's temporary name, removed on failure
+            with zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as z:
+                z.writestr("modelDescription.xml", model_description(guid, agent, seed, start))
+                z.write(lib, f"binaries/linux64/{MODEL_NAME}.so")
+                for f in (wrapper, *srcs, *headers):
+                    z.write(f, f"sources/{f.name}")
+            problems = fmpy.validation.validate_fmu(str(staged))
+            if problems:
+                raise InputError(f"export-firmware --fmu: fmpy refused {out.name}: {problems[0]}")
     return out
