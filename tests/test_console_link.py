@@ -513,3 +513,55 @@ def test_ctrl_c_while_listening_still_stops_the_robot_and_finishes_the_trace(fir
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+class LyingRobot:
+    """A port whose robot answers PING with an INFO frame of the given servo period and joint
+    limit, any other command with OK."""
+
+    def __init__(self, period: float, limit: float):
+        self.period, self.limit = period, limit
+        self.rx, self.dec, self.in_waiting = bytearray(), L.FrameDecoder(), 0
+
+    def write(self, data):
+        for f in self.dec.feed(data):
+            if isinstance(f, L.Frame) and f.type == L.PING:
+                info = struct.pack("<BBHHHIffff4f3fII", 1, 0, 15, 64, 20, 0x1234, self.limit, 6.6, self.period, 1.0,
+                                   10, 15, 20, 25, 30, 15, 15, 1000, 0)
+                self.rx += L.encode_frame(L.INFO, f.seq, info)
+            elif isinstance(f, L.Frame):
+                self.rx += L.encode_frame(L.STATUS, f.seq, struct.pack("<BBHH", 0, f.type, f.seq, 0))
+        self.in_waiting = len(self.rx)
+        return len(data)
+
+    def read(self, n):
+        out, self.rx = bytes(self.rx[:n]), self.rx[n:]
+        self.in_waiting = len(self.rx)
+        return out
+
+    def flush(self):
+        pass
+
+    def close(self):
+        pass
+
+
+@pytest.mark.parametrize("period, limit, words", [
+    (float("nan"), 1.57, "servo period nan"), (float("inf"), 1.57, "servo period inf"), (0.0, 1.57, "servo period 0.0"),
+    (-0.001, 1.57, "servo period -0.001"), (0.001, float("inf"), "joint limit inf"),
+    (0.001, float("nan"), "joint limit nan")])
+def test_an_info_frame_that_cannot_be_is_one_line(tmp_path, monkeypatch, capsys, period, limit, words):
+    import robofish_cosim.experiments.console.session as session
+    from robofish_cosim.cli import main
+    info = struct.pack("<BBHHHIffff4f3fII", 1, 0, 15, 64, 20, 0x1234, limit, 6.6, period, 1.0,
+                       10, 15, 20, 25, 30, 15, 15, 1000, 0)
+    with pytest.raises(L.InputError, match=words):
+        L.parse_info(L.Frame(L.INFO, 1, info))
+    monkeypatch.setattr(session, "open_port", lambda port, baud: LyingRobot(period, limit))
+    assert main(["console", "--port", "fake", "--log", str(tmp_path / "t.mcap"), "--duration", "0.1"]) == 2
+    err = capsys.readouterr().err
+    assert words in err and "expected a finite number" in err and "Traceback" not in err, err
+    assert len(err.strip().splitlines()) == 1, err
+    good = struct.pack("<BBHHHIffff4f3fII", 1, 0, 15, 64, 20, 0x1234, 1.57, 6.6, 0.001, 1.0,
+                       10, 15, 20, 25, 30, 15, 15, 1000, 0)
+    assert L.parse_info(L.Frame(L.INFO, 1, good))["servo_period_s"] == pytest.approx(0.001)

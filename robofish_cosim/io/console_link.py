@@ -9,6 +9,7 @@ the decoder starts afresh at the next 0x00.
 """
 from __future__ import annotations
 
+import math
 import struct
 import zlib
 from dataclasses import dataclass
@@ -191,6 +192,11 @@ def parse_status(frame: Frame) -> dict[str, Any]:
 def parse_info(frame: Frame) -> dict[str, Any]:
     _expect(frame, INFO, _INFO.size)
     v = _INFO.unpack(frame.payload)
+    for name, x, positive in (("servo period", v[8], True), ("joint limit", v[6], False),
+                              ("joint speed limit", v[7], False)):
+        if not math.isfinite(x) or (positive and x <= 0.0):
+            raise InputError(f"the robot's info: {name} {x!r}: expected a finite number{' > 0' if positive else ''} "
+                             "(docs/console_link.md)")
     return {"version": v[0], "swimming": bool(v[1]), "n_actions": v[2], "features": v[3], "telemetry_every": v[4],
             "network_id": v[5], "joint_limit_rad": v[6], "joint_speed_limit_rad_s": v[7], "servo_period_s": v[8],
             "frequency_hz": v[9], "amplitudes_deg": list(v[10:14]), "lags_deg": list(v[14:17]),

@@ -78,6 +78,8 @@ class ConsoleLink:
             parser = proto.PARSERS.get(f.type)
             try:
                 parsed = parser(f) if parser else None
+            except InputError as e:  # a well-formed frame saying what cannot be (the robot's info)
+                raise InputError(f"{self.name}: {e}") from None
             except ValueError:
                 self.bad_frames += 1
                 continue
