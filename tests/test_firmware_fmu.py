@@ -448,3 +448,23 @@ def test_a_missing_or_failing_gcc_changes_nothing_on_disk(controller_fmu, tmp_pa
     assert cli_main(args + [str(out)]) != 0
     assert "gcc not found" in capsys.readouterr().err
     assert _tree(out) == before and not (tmp_path / "new").exists()
+
+
+def test_a_refused_fmu_leaves_no_staged_zip(controller_fmu, tmp_path, monkeypatch):
+    """The zip is staged under the project's temporary name (outputs.atomic_path) and
+    removed when fmpy refuses it."""
+    import fmpy.validation
+    from robofish_cosim.errors import InputError
+    from robofish_cosim.experiments.export.fmu import build_fmu
+    seen = []
+
+    def refuse(path):
+        seen.append(Path(path).name)
+        return ["a made-up problem"]
+    monkeypatch.setattr(fmpy.validation, "validate_fmu", refuse)
+    out = tmp_path / "o"
+    out.mkdir()
+    with pytest.raises(InputError, match="fmpy refused Controller.fmu: a made-up problem"):
+        build_fmu(controller_fmu.parent, out / "Controller.fmu", "agent.pt", 0, START)
+    assert len(seen) == 1 and seen[0].startswith(".Controller.fmu.") and seen[0].endswith(".tmp")
+    assert list(out.iterdir()) == []
