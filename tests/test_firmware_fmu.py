@@ -1,6 +1,6 @@
 """`robofish export-firmware --fmu`: the firmware as Controller.fmu (docs/firmware.md, "The
 firmware as an FMU"): it validates and runs in fmpy, its joint commands are the N-CPG's, its
-FMU state round-trips and a hostile one is refused, and a scenario with it in the loop
+FMU state round-trips, hostile ones (also crafted with a right checksum) are refused, the phases and the counters' bound hold, only fmi2* is exported, a failing gcc changes nothing on disk, and a scenario with it in the loop
 (`[system]`: Controller + N-CPG (unconnected) + Pike) makes `robofish adapt`'s decisions."""
 from __future__ import annotations
 
