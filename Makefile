@@ -50,8 +50,10 @@ demo: fmus
 	$(VENV)/bin/robofish plot cpg --out out/demo
 	$(VENV)/bin/robofish run scenarios/calm.toml --out out/demo
 
+# two pytest-xdist workers (the machines have 2 cores), each test file on one worker so that
+# its module fixtures are built once; the FMUs are built above, before the workers start
 test: wine firmware-tools fmus
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadfile
 
 clean:
 	rm -rf fmus out .pytest_cache

@@ -9,6 +9,7 @@ kernel.  The `fmus` fixture is the same build
 """
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -44,6 +45,8 @@ def build_stale_fmus() -> dict[tuple[str, bool], Path]:
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
+    if os.environ.get("PYTEST_XDIST_WORKER"):  # pytest-xdist: the controller built them before starting the workers
+        return
     try:
         build_stale_fmus()
     except fmu_build.BuildError as e:
