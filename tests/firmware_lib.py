@@ -13,6 +13,15 @@ HOST_FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-Wdouble-promot
               "-DNCPG_FLOAT=1", "-fPIC", "-shared"]
 FW_SOURCES = ("robofish_fw.c", "ncpg_core.c", "rf_agent.c")
 
+
+def export_once(tmp_path_factory, name: str) -> Path:
+    """The shipped agent's firmware exported into a new folder `name` (a module fixture's body)."""
+    from robofish_cosim.experiments.export.firmware import export_firmware
+    from test_firmware import AGENT
+    out = tmp_path_factory.mktemp(name)
+    export_firmware(AGENT, out)
+    return out
+
 #: (t, command) over 60 s: every input of the N-CPG changes, amplitudes up, down and to 0
 SCHEDULE = [(0.0, dict(a=[10, 15, 20, 25], p=[30, 15, 15], f=1.0, o=[0, 0, 0, 0])),
             (10.0, dict(a=[15, 20, 30, 40], p=[30, 15, 15], f=1.0, o=[0, 0, 0, 0])),

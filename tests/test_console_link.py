@@ -23,9 +23,8 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 pytest.importorskip("cobs", reason="the console extra is not installed: pip install -e '.[console]'")
 pytest.importorskip("serial", reason="the console extra is not installed: pip install -e '.[console]'")
 
-from firmware_lib import ARM_CC, ARM_FLAGS, FW_SOURCES, HOST_FLAGS, Firmware, agent_define, arm_run
+from firmware_lib import ARM_CC, ARM_FLAGS, FW_SOURCES, HOST_FLAGS, Firmware, agent_define, arm_run, export_once
 from fmu_harness import ENV as SANITIZER_ENV, SANITIZERS
-from robofish_cosim.experiments.export.firmware import export_firmware
 from robofish_cosim.io import console_link as L
 from robofish_cosim.io.trace_reader import read_trace
 from test_firmware import AGENT
@@ -38,9 +37,7 @@ WIRE = 264  # >= RF_LINK_MAX_WIRE (262)
 
 @pytest.fixture(scope="module")
 def firmware_dir(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("console_fw")
-    export_firmware(AGENT, out)
-    return out
+    return export_once(tmp_path_factory, "console_fw")
 
 
 @pytest.fixture(scope="module")

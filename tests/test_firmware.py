@@ -16,8 +16,8 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from firmware_lib import (SCHEDULE, Decision, Firmware, agent_define, build_host_library, farray, random_schedule,
-                          random_transitions, servo_limited)
+from firmware_lib import (SCHEDULE, Decision, Firmware, agent_define, build_host_library, export_once, farray,
+                          random_schedule, random_transitions, servo_limited)
 from robofish_cosim.experiments.export.firmware import FIRMWARE_OUTPUTS, export_firmware
 from robofish_cosim.paths import SCENARIO_DIR
 from robofish_cosim.task.objective import OBS_HIGH, OBS_LOW
@@ -32,9 +32,7 @@ RF_OK, RF_BAD_ARGUMENT, RF_NOT_FINITE, RF_BAD_CHECKSUM = 0, 1, 3, 4
 RF_LAYER_FORMAT = 1
 @pytest.fixture(scope="module")
 def firmware_dir(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("firmware")
-    export_firmware(AGENT, out)
-    return out
+    return export_once(tmp_path_factory, "firmware")
 
 
 @pytest.fixture(scope="module")

@@ -14,8 +14,7 @@ import numpy as np
 import pytest
 
 from firmware_lib import (ARM_CC, CORTEX_M, agent_define, arm_run, build_arm_image, build_arm_library, deepest_chain,
-                          random_transitions, qemu_command, servo_limited, stack_frames, vectors_header)
-from robofish_cosim.experiments.export.firmware import export_firmware
+                          export_once, random_transitions, qemu_command, servo_limited, stack_frames, vectors_header)
 from robofish_cosim.task.objective import OBS_HIGH, OBS_LOW
 from test_firmware import AGENT, NcpgFmu, run_schedule
 
@@ -42,9 +41,7 @@ needs_qemu = pytest.mark.skipif(shutil.which("qemu-system-arm") is None,
 
 @pytest.fixture(scope="module")
 def firmware_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("firmware_arm")
-    export_firmware(AGENT, out)
-    return out
+    return export_once(tmp_path_factory, "firmware_arm")
 
 
 def observations() -> np.ndarray:
