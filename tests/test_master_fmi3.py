@@ -6,6 +6,7 @@ FMU3Slave loop and fmpy.simulate_fmu give; 2.0 and 3.0 variables connect; snapsh
 fmi3Discard and the refusals (other FMI 3.0 types, no co-simulation, the compiled kernel)."""
 from __future__ import annotations
 
+import ctypes
 import math
 import re
 import zipfile
@@ -325,3 +326,33 @@ def test_a_scenario_may_name_fmi3_fmus(fmi_builds, three, tmp_path):
     (t0, a, k0), (t1, b, k1) = swims
     assert np.array_equal(t0, t1) and np.array_equal(_bits(a), _bits(b)) and np.ptp(a) > 0
     assert k1 == "python"
+
+
+def test_a_string_that_is_not_utf8_is_read_with_replacement_characters(tmp_path):
+    """An FMI 3.0 String output of bytes that are not UTF-8 is read as FMI 2.0 Strings are
+    (U+FFFD for each bad byte), never a UnicodeDecodeError out of fmpy's strict getString."""
+    with Master({"t": open_fmu(typed3_fmu(tmp_path), "t")}, [], 0.1) as m:
+        t = m.fmus[0]   # the label (vr 20), set past the master's own decoding of what it sets
+        t._slave.fmi3SetString(t._c, (ctypes.c_uint32 * 1)(20), 1, (ctypes.c_char_p * 1)(b"a\xff\xfeb"), 1)
+        m.initialize()
+        rec = np.zeros((1, len(m.signals)))
+        m.step(1, rec)
+        echo = m.decode("t.s_echo", rec[:, m.signal_index["t.s_echo"]])[0]
+    assert echo == "a\ufffd\ufffdb::1"
+
+
+def test_the_scenario_checks_read_an_fmi3_twins_declared_constraints(fmi_builds, tmp_path):
+    """The constraints an FMI 3.0 twin declares (Annotations, type "RoboFish") are the FMI
+    2.0 build's (VendorAnnotations), and a scenario breaking one is refused before the run
+    naming the key and the constraint, as with the FMI 2.0 FMU."""
+    from robofish_cosim.scenario import load_scenario
+    from robofish_cosim.scenario.checks import ScenarioError
+    from robofish_cosim.scenario.fmu_checks import declared_constraints
+    two, three = (declared_constraints(p) for p in fmi_builds["NCPG"])
+    assert two and three == two
+    for version, ncpg in zip((2, 3), fmi_builds["NCPG"]):
+        p = tmp_path / f"bad{version}.toml"
+        p.write_text(f'name = "s"\nduration = 0.5\n[fmus]\nncpg = "{ncpg}"\n'
+                     '[parameters.ncpg]\noffset_bandwidth = 100.0\ndt = 0.01\n')
+        with pytest.raises(ScenarioError, match=r"parameters\.ncpg\.(offset_bandwidth|dt) = .*a constraint"):
+            load_scenario(p)

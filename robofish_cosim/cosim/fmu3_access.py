@@ -227,11 +227,15 @@ class Routes:
         """(status, the values of the route's elements) as Python values fit for the master's
         buffers: int, 0 / 1, bytes (String: UTF-8, Binary: as given)."""
         try:
-            got = getattr(self.slave, _METHODS[access][0])(list(r.vr3_list), r.n3)
+            if access == "String":  # fmpy's getString decodes strictly: any bytes an FMU returns are read
+                vrs, got = (ctypes.c_uint32 * len(r.vr3_list))(*r.vr3_list), (ctypes.c_char_p * r.n3)()
+                self.slave.fmi3GetString(self.slave.component, vrs, len(r.vr3_list), got, r.n3)
+            else:
+                got = getattr(self.slave, _METHODS[access][0])(list(r.vr3_list), r.n3)
         except FMICallException as e:
             return e.status, []
         if access == "String":
-            got = [x.encode() for x in got]
+            got = [(x or b"").decode(errors="replace").encode() for x in got]
         elif access == "Binary":
             got = [x or b"" for x in got]
         elif access == "Boolean":

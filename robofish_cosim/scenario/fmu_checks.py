@@ -92,9 +92,9 @@ class FMUModel:
 @dataclass(frozen=True)
 class DeclaredConstraint:
     """A constraint between parameters an FMU declares (the project's FMUs: model.toml's
-    [[constraint]], in modelDescription.xml's VendorAnnotations, tool "RoboFish"): the
-    product of `left` at most the product of `right`, each factor a parameter's name (an
-    array parameter: element by element) or a number."""
+    [[constraint]], in modelDescription.xml's VendorAnnotations, tool "RoboFish"; FMI 3.0:
+    Annotations, type "RoboFish"): the product of `left` at most the product of `right`,
+    each factor a parameter's name (an array parameter: element by element) or a number."""
     expression: str
     description: str
     left: tuple[str | float, ...]
@@ -127,7 +127,9 @@ def declared_constraints(path: Path) -> list[DeclaredConstraint]:
     except (OSError, KeyError, zipfile.BadZipFile, etree.XMLSyntaxError, ValueError):
         return []
     found = []
-    for c in root.iterfind("VendorAnnotations/Tool[@name='RoboFish']/Constraint"):
+    # FMI 2.0 keeps them in VendorAnnotations, the FMI 3.0 twins in Annotations
+    for c in [*root.iterfind("VendorAnnotations/Tool[@name='RoboFish']/Constraint"),
+              *root.iterfind("Annotations/Annotation[@type='RoboFish']/Constraint")]:
         left, right = factors(c.get("left")), factors(c.get("right"))
         if left and right and c.get("expression"):
             found.append(DeclaredConstraint(c.get("expression"), c.get("description") or "", left, right))

@@ -23,9 +23,10 @@ FINGERPRINT_SOURCES = ("fmu_src", "fmu_build", "agents", "robofish_cosim/cosim",
                        "robofish_cosim/envs", "robofish_cosim/task", "robofish_cosim/experiments/optimisation")
 #: What inside them it does not: trained agents are results; the FMI 3.0 twins' wrapper
 #: and model description (the results run the FMI 2.0 FMUs) and the new-fmu scaffold
-#: build nothing a result is computed with.
+#: build nothing a result is computed with; nor does the IMU model (fmu_src/imu: the
+#: firmware's sensors, in no system a result is computed on).
 FINGERPRINT_EXCLUDED = ("agents/trained", "fmu_src/common/fmi3_wrapper.c", "fmu_build/model_xml3.py",
-                        "fmu_build/scaffold.py", "fmu_build/template")
+                        "fmu_build/scaffold.py", "fmu_build/template", "fmu_src/imu")
 FINGERPRINT_LENGTH = 16
 
 
