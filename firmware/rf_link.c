@@ -268,9 +268,29 @@ static double get_f64(const uint8_t *p) {
     return v.d;
 }
 
+/* The SIM_JOINTS reply to f: the counters, theta and dtheta as given, the N-CPG's ddtheta. */
+static size_t sim_joints(RfLink *l, RfController *c, const Frame *f, const float *theta, const float *dtheta,
+                         uint8_t *out, size_t cap) {
+    NcpgOutputs o;
+    ncpg_outputs(&c->cpg, &c->cpg_settings, &c->cpg_params, &o);
+    uint8_t *p = l->payload;
+    put_u32(p, l->ticks);
+    put_u32(p + 4, l->decisions);
+    put_u32(p + 8, (uint32_t)c->learner.updates);
+    for (int i = 0; i < RF_JOINTS; i++) {
+        put_f32(p + 12 + 4 * i, theta[i]);
+        put_f32(p + 28 + 4 * i, dtheta[i]);
+        put_f32(p + 44 + 4 * i, o.ddtheta[i]);
+    }
+    l->frames_ok++;
+    return rf_link_write_frame(RF_TLM_SIM_JOINTS, (uint16_t)f->seq, p, RF_LINK_SIM_JOINTS_PAYLOAD, out, cap);
+}
+
 /* SIM_RESET: the controller as Controller.fmu starts it (rf_fmu.c, start_controller): the
  * N-CPG started at the payload's parameters (none: the agent's start) and, if those are not
- * the agent's start, commanded to it; swimming; the measurement and the counters afresh. */
+ * the agent's start, commanded to it; swimming; the measurement and the counters afresh.
+ * The reply is SIM_JOINTS with the command at tick 0 (what drives a plant that steps
+ * before its controller, as the servo system's pike does, across its first step). */
 static size_t sim_reset(RfLink *l, RfController *c, const Frame *f, uint8_t *out, size_t cap) {
     float p[RF_PARAMS];
     if (f->n == 0) {
@@ -300,7 +320,9 @@ static size_t sim_reset(RfLink *l, RfController *c, const Frame *f, uint8_t *out
     l->ticks = l->decisions = 0;
     l->loading = 0;
     l->staged_count = 0;
-    return reply(l, f, RF_LINK_OK, 0, out, cap);
+    NcpgOutputs o;   /* the command at tick 0, as Controller.fmu's outputs after its initialisation */
+    ncpg_outputs(&c->cpg, &c->cpg_settings, &c->cpg_params, &o);
+    return sim_joints(l, c, f, c->theta, o.dtheta, out, cap);
 }
 
 /* SIM_STEP: one communication step of Controller.fmu's fmi2DoStep (input_timing 0): the
@@ -357,20 +379,7 @@ static size_t sim_step(RfLink *l, RfController *c, const Frame *f, uint8_t *out,
         l->ticks++;
     }
     s->steps++;
-    NcpgOutputs o;
-    ncpg_outputs(&c->cpg, &c->cpg_settings, &c->cpg_params, &o);
-    uint8_t *p = l->payload;
-    put_u32(p, l->ticks);
-    put_u32(p + 4, l->decisions);
-    put_u32(p + 8, (uint32_t)c->learner.updates);
-    for (int i = 0; i < RF_JOINTS; i++) {
-        put_f32(p + 12 + 4 * i, theta[i]);
-        put_f32(p + 28 + 4 * i, dtheta[i]);
-        put_f32(p + 44 + 4 * i, o.ddtheta[i]);
-    }
-    l->frames_ok++;
-    return used + rf_link_write_frame(RF_TLM_SIM_JOINTS, (uint16_t)f->seq, p, RF_LINK_SIM_JOINTS_PAYLOAD, out + used,
-                                      cap - used);
+    return used + sim_joints(l, c, f, theta, dtheta, out + used, cap - used);
 }
 #endif
 

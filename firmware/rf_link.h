@@ -76,14 +76,14 @@ typedef enum {
     RF_CMD_LOAD_COMMIT = 0x07,   /* its check value: the layer replaces the learned one */
     RF_CMD_READ_LAYER = 0x08,    /* -> LAYER_DATA: values of the learned layer */
     RF_CMD_SET_TELEMETRY = 0x09, /* a JOINTS frame every n ticks (0: none) */
-    RF_CMD_SIM_RESET = 0x0A,     /* simulation builds only: a fresh controller, swimming, ticks on SIM_STEP */
+    RF_CMD_SIM_RESET = 0x0A,     /* simulation builds only: a fresh controller, swimming -> SIM_JOINTS at tick 0 */
     RF_CMD_SIM_STEP = 0x0B,      /* simulation builds only: one step's u, v, its ticks -> SIM_JOINTS */
     RF_TLM_STATUS = 0x80,
     RF_TLM_INFO = 0x81,
     RF_TLM_LAYER_DATA = 0x82,
     RF_TLM_JOINTS = 0x83,
     RF_TLM_DECISION = 0x84,
-    RF_TLM_SIM_JOINTS = 0x85,    /* the reply to SIM_STEP: the joint commands at the step's end */
+    RF_TLM_SIM_JOINTS = 0x85,    /* the reply to SIM_STEP (the joint commands at the step's end) and SIM_RESET */
 } RfLinkType;
 
 /* The code of a STATUS frame: what became of a received frame. */

@@ -7,10 +7,14 @@ pike runs here, and the two are lock-stepped over the console link's simulation 
 
 Each communication step the pike's u, v at the step's start go to the robot in a SIM_STEP; the
 robot samples them, decides when a swimming period has ended (the rhythm and the averaging of
-Controller.fmu), ticks its N-CPG for the step and answers with the joint commands at its end,
-which drive the pike across the step: the data flow of the SIL system `[system] order =
-["controller", "ncpg", "pike"]`.  QEMU is not real time; the robot has no timer and ticks only
-on SIM_STEP, so the loop is exact whatever QEMU's speed.
+Controller.fmu), ticks its N-CPG for the step and answers with the joint commands at its end.
+In the paper's kinematic system they drive the pike across the step: the data flow of the
+SIL system `[system] order = ["controller", "ncpg", "pike"]`.  In the servo system (a
+scenario's `servo`) they are the servos' targets across the next step, the pike and servos
+stepping first (the command at tick 0, SIM_RESET's reply, across the first step): the data
+flow of `order = ["pike", "servo", "ncpg", "controller"]` with Controller.fmu's
+`input_timing = 1`.  QEMU is not real time; the robot has no timer and ticks only on
+SIM_STEP, so the loop is exact whatever QEMU's speed.
 """
 from __future__ import annotations
 
@@ -26,6 +30,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ...cosim.fish import PikeSystem
+from ...cosim.servo_system import SERVO_SYSTEM
 from ...cosim.system import CPG_INPUTS, CURRENT_INPUTS, JOINT_SIGNALS, PIKE_NCPG, SystemDescription
 from ...errors import InputError
 from ...io import console_link as proto
@@ -115,17 +120,33 @@ class PilResult:
     info: dict[str, Any] = field(default_factory=dict)
     qemu_cpu_s: float = 0.0
     """CPU time QEMU used (user + system; 0 for run_fmu)."""
+    joints: np.ndarray = field(default_factory=lambda: np.zeros((0, 12)))
+    """The controller's joint commands (theta, dtheta, ddtheta [1..4], rad, rad/s, rad/s^2),
+    a row per reply: the command at tick 0 first (servo system), then each step's."""
+
+
+def servo_loop(sc) -> bool:
+    """Whether the scenario's system is the servo system (else the paper's kinematic one)."""
+    d, ref = sc.system, SERVO_SYSTEM
+    return ([(f.name, f.model) for f in d.fmus] == [(f.name, f.model) for f in ref.fmus]
+            and d.connections == ref.connections and d.inputs == ref.inputs)
 
 
 def pil_description(sc) -> SystemDescription:
-    """The scenario's pike with its joint inputs driven from outside (by the robot) and the
-    N-CPG instance kept, unconnected, as the SIL system keeps it."""
+    """The scenario's system with the pike's joint inputs driven from outside (by the robot)
+    and the N-CPG instance kept, unconnected, as the SIL system keeps it: the paper's
+    kinematic system, or the servo system with its servo-pike coupling as it is."""
+    joints = tuple(f"pike.{s}" for s in JOINT_SIGNALS)
+    if servo_loop(sc):
+        return SystemDescription(fmus=sc.system.fmus, connections=tuple(c for c in sc.system.connections
+                                                                        if c[1] not in joints),
+                                 inputs=sc.system.inputs + joints, record=sc.system.record)
     if sc.system != PIKE_NCPG and sc.system.with_files({"pike": None, "ncpg": None}) != PIKE_NCPG:
-        raise InputError(f"{sc.source}: processor in the loop runs the paper's kinematic system (no [system], "
-                         f"no servo): the robot's joint commands drive the pike's joints")
+        raise InputError(f"{sc.source}: processor in the loop runs the paper's kinematic system or the servo system "
+                         "(no [system]): the robot's joint commands drive the pike's joints or its servos")
     return SystemDescription(fmus=sc.system.fmus, connections=(),
                              inputs=tuple(f"ncpg.{v}" for v in CPG_INPUTS) + tuple(f"pike.{v}" for v in CURRENT_INPUTS)
-                             + tuple(f"pike.{s}" for s in JOINT_SIGNALS), record=PIKE_NCPG.record)
+                             + joints, record=PIKE_NCPG.record)
 
 
 def pil_scenario(scenario: str | Path):
@@ -135,6 +156,9 @@ def pil_scenario(scenario: str | Path):
     if sc.controller.type != "fixed" or sc.controller.options or sc.schedule:
         raise InputError(f"{sc.source}: processor in the loop: the robot is the controller; "
                          "expected no [controller] and no [[schedule]]")
+    if sc.disturbances.faults:
+        raise InputError(f"{sc.source}: processor in the loop: an actuator_fault acts on NCPG.fmu's efficiency "
+                         "inputs, which the robot's N-CPG does not have; expected a servo_fault (with a servo)")
     ticks = int(round(sc.comm_step / 1e-3))
     if ticks < 1 or abs(ticks * 1e-3 - sc.comm_step) > 1e-12 or ticks > 1000:
         raise InputError(f"{sc.source}: comm_step = {sc.comm_step:g}: expected a whole number of 1 ms ticks, "
@@ -143,22 +167,32 @@ def pil_scenario(scenario: str | Path):
     return sc
 
 
-def lockstep(sc, step: Callable[[float, float, float], list[float]], duration: float | None = None) -> int:
+def lockstep(sc, step: Callable[[float, float, float], list[float]], duration: float | None = None,
+             first: Callable[[], list[float]] | None = None) -> int:
     """The scenario's pike (its disturbances on) with `step(t, u, v)` as its controller: called
     before each communication step with the pike's u, v at its start t, it returns the 12
-    joint inputs (theta, dtheta, ddtheta [1..4]) the pike takes across the step.  The steps run."""
+    joint inputs (theta, dtheta, ddtheta [1..4]) at the step's end.  The kinematic pike takes
+    them across the step; the servo system across the next one, and `first()` (the
+    controller's command at t = 0) across the first.  The steps run."""
     n_steps = int(round((duration if duration is not None else sc.duration) / sc.comm_step))
+    servo = servo_loop(sc)
+    if servo and first is None:
+        raise ValueError("the servo system's loop needs the controller's command at t = 0 (first)")
     with PikeSystem(**dict(sc.system_arguments(), description=pil_description(sc))) as system:
         sc.disturbances.attach(system)
         m = system.master
         uv = m.indices(["pike.u", "pike.v"])
         joints = m.input_port("pike", list(JOINT_SIGNALS))
+        held = [list(first()) if servo else None]
 
         def exchange(_master=None) -> None:
             if m.step_index >= n_steps:   # the master's hooks also fire after the last step: no step follows
                 return
             u, v = m.signals[uv]
-            joints.set(step(float(system.time), float(u), float(v)))
+            command = step(float(system.time), float(u), float(v))
+            if servo:
+                command, held[0] = held[0], command
+            joints.set(command)
 
         exchange()
         system.add_hook(exchange, every=1)
@@ -187,12 +221,17 @@ def run_pil(scenario: str | Path, elf: str | Path, duration: float | None = None
                                on_frame=lambda f, parsed: _on_frame(f, parsed, result, now[0]))
             result.info = link.info()
             try:
-                link.command(proto.SIM_RESET, proto.sim_reset_payload(sc.cpg.amplitudes_deg, sc.cpg.phase_lags_deg))
+                f, r = link.request(proto.SIM_RESET, proto.sim_reset_payload(sc.cpg.amplitudes_deg,
+                                                                               sc.cpg.phase_lags_deg))
             except RobotRefused as e:
                 if e.status["code"] != proto.UNKNOWN_COMMAND:
                     raise
                 raise InputError(f"{elf}: the firmware has no simulation mode (built without "
                                  "-DRF_LINK_SIMULATION=1; build_pil_image builds it with)") from None
+            if f.type != proto.SIM_JOINTS or r["tick"] != 0:
+                raise InputError(f"{link.name}: a {proto.TYPE_NAMES.get(f.type, f.type)} reply to sim_reset: "
+                                 "expected sim_joints at tick 0")
+            commands = [r["theta_rad"] + r["dtheta_rad_s"] + r["ddtheta_rad_s2"]]
 
             def step(t: float, u: float, v: float) -> list[float]:
                 if before_step:
@@ -211,9 +250,11 @@ def run_pil(scenario: str | Path, elf: str | Path, duration: float | None = None
                     raise InputError(f"{link.name}: a {proto.TYPE_NAMES.get(f.type, f.type)} reply to sim_step")
                 result.updates = r["updates"]
                 result.steps += 1
-                return r["theta_rad"] + r["dtheta_rad_s"] + r["ddtheta_rad_s2"]
+                commands.append(r["theta_rad"] + r["dtheta_rad_s"] + r["ddtheta_rad_s2"])
+                return commands[-1]
 
-            lockstep(sc, step, duration)
+            lockstep(sc, step, duration, first=lambda: commands[0])
+            result.joints = np.array(commands)
         finally:
             port.close()
     cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -245,6 +286,7 @@ def run_fmu(scenario: str | Path, fmu: str | Path, duration: float | None = None
             s.enterInitializationMode()
             s.exitInitializationMode()
             joints = [vr[n] for n in JOINT_SIGNALS]
+            commands = [s.getReal(joints)]
             ints = [vr[n] for n in ("decisions", "action", "online_updates", "reverted")]
             reals = [vr[n] for n in ("mean_u", "v_range", "reward")]
 
@@ -259,9 +301,11 @@ def run_fmu(scenario: str | Path, fmu: str | Path, duration: float | None = None
                                              "reward": reward})
                 result.steps += 1
                 result.updates = updates
-                return s.getReal(joints)
+                commands.append(s.getReal(joints))
+                return commands[-1]
 
-            lockstep(sc, step, duration)
+            lockstep(sc, step, duration, first=lambda: commands[0])
+            result.joints = np.array(commands)
             s.terminate()
         finally:
             s.freeInstance()
