@@ -270,7 +270,8 @@ def _sil_servo_system(tmp, fmu, fault: str, duration: float):
 
 @needs_toolchain
 @needs_qemu
-def test_pil_on_the_servo_system_through_a_servo_fault_makes_the_decisions_of_the_sil_fmu(exported, servo_fault_run):
+def test_pil_on_the_servo_system_through_a_servo_fault_makes_the_decisions_of_the_sil_fmu(exported, servo_fault_run,
+                                                                                           monkeypatch):
     """Standard servos between the robot's joint commands and the torque-driven pike; from
     10.5 s the tail servo jams and joint 3's loses half its torque.  The robot decides as
     Controller.fmu does in the same loop and in the SIL `[system]`, and the fault changes
@@ -315,6 +316,20 @@ def test_pil_on_the_servo_system_through_a_servo_fault_makes_the_decisions_of_th
     assert (ok["action"][1:] == ok["action"][0]).all() and np.ptp(ok["mean_u"]) < 1e-4
     assert (pil["action"][1:] != ok["action"][1:]).all()
     assert (pil["mean_u"][1:] < 0.8 * ok["mean_u"][1:]).all() and (pil["reward"][1:] < 0).all()
+    # the measurements' spread under the fault is the jammed servo's, not the robot's: Controller.fmu's
+    # ddtheta commands moved by 1e-7 of themselves (the float32 rounding) move its mean speeds by as much
+    from robofish_cosim.experiments.console import pil as pil_module
+    rng, lockstep = np.random.default_rng(1), pil_module.lockstep
+
+    def nudged(sc, step, duration=None, first=None):
+        return lockstep(sc, lambda t, u, v: [x * (1 + 1e-7 * rng.standard_normal()) if i >= 8 else x
+                                             for i, x in enumerate(step(t, u, v))], duration, first)
+    monkeypatch.setattr(pil_module, "lockstep", nudged)
+    near = decision_table(pil_module.run_fmu(ref, exported / "Controller.fmu").decisions)
+    spread = np.abs(near["mean_u"] - loop["mean_u"])
+    print("Controller.fmu, ddtheta nudged by 1e-7: mean u moved by", spread.tolist())
+    assert near["action"].tolist() == loop["action"].tolist()
+    assert spread[0] < 1e-9 and spread[1:].max() > 1e-5   # healthy: nothing; jammed: tens of um/s
 
 
 @needs_toolchain
