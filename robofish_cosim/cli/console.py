@@ -67,7 +67,8 @@ def add_parsers(sub) -> None:
 
     p = sub.add_parser("pil", help="processor in the loop: an export's firmware on the Cortex-M4F under QEMU "
                                    "(mps2-an386, UART on a pty) as the pike's controller (docs/console_link.md)")
-    p.add_argument("scenario", help="scenario TOML: the paper's kinematic system, no [controller] or [[schedule]]")
+    p.add_argument("scenario", help="scenario TOML: the paper's kinematic system or a servo one, no [controller] "
+                                    "or [[schedule]]")
     p.add_argument("--firmware", required=True, metavar="DIR", help="the folder of `robofish export-firmware`")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds (default: the scenario's)")
     p.add_argument("--compare-fmu", action="store_true",
