@@ -293,7 +293,7 @@ def test_fmi3_refusals(tmp_path):
         assert f.get(["a_in[1]", "a_in[3]", "a_out[3]"]) == {"a_in[1]": 0.0, "a_in[3]": 2.5, "a_out[3]": 4.5}
     with pytest.raises(FMUError, match="expected FMI 3.0"):
         FMU3(typed_fmu(tmp_path / "2"))
-    # readers of FMI 2.0 only (FMU, the SSP export, sweeps) refuse an FMI 3.0 file clearly
+    # readers of FMI 2.0 only (FMU, sweeps) refuse an FMI 3.0 file clearly
     with pytest.raises(FMUError, match="an FMI 3.0 FMU: expected FMI 2.0 here"):
         FMU(path)
     with pytest.raises(FMUError, match="an FMI 3.0 FMU: expected FMI 2.0 here"):

@@ -2,8 +2,9 @@
 item 4).  The FMI 2.0 exports (the paper system, the servo configuration, a scenario's
 parameters, a user's FMU) against the master coupling the same system Jacobi at the same
 step with its default start (OMSimulator, like libcosim, hands the outputs after
-initialization on); and what OMSimulator does with the FMI 3.0 twins, whose connected
-variables are arrays (it reads every variable as one value: docs/interop.md).  Skipped,
+initialization on); a user's FMI 3.0 FMU in that system, connected by its scalars; and
+what OMSimulator does with the FMI 3.0 twins, whose connected variables are arrays (it
+reads every variable as one value: docs/interop.md).  Skipped,
 saying why, where OMSimulator is not importable."""
 from __future__ import annotations
 
@@ -18,7 +19,8 @@ from robofish_cosim.scenario import parse_scenario
 import fmu_build
 from fmu_build.build import build_model, fmi_out
 from omsimulator_run import omsimulator, run_ssp
-from testfmus import typed_fmu
+from test_ssp_fmi3 import typed3_scenario
+from testfmus import typed3_fmu, typed_fmu
 
 H, T = 0.01, 2.0
 N = int(round(T / H))
@@ -100,6 +102,23 @@ def test_a_users_fmu_runs_in_omsimulator_like_the_master(tmp_path):
     assert np.array_equal(got["typed.r_echo"][:-1], swim.signal("typed.r_echo")[1:])
     assert np.allclose(got["typed.r_sum"], swim.signal("typed.r_sum"), rtol=1e-15, atol=1e-16)
     assert got["typed.count"][-1] == N
+
+
+def test_an_fmi3_users_fmu_runs_in_omsimulator_like_the_master(tmp_path):
+    """FMI 2.0 and 3.0 in one SSP: the servo configuration with the FMI 3.0 typed test FMU
+    fed pike.u (its scalars connected and recorded, its arrays not: test_ssp_fmi3.py).
+    The fish, the servos and the FMU's Float64, Int32 and Boolean outputs bit for bit; its
+    direct-feedthrough r_echo bit for bit one step ahead, its integral within 1e-15
+    relative (both as for the FMI 2.0 typed FMU above)."""
+    sc = typed3_scenario(tmp_path, typed3_fmu(tmp_path))
+    exact = ("pike.x", "pike.u", "servo.thermal_load[4]", "typed.count", "typed.i_echo", "typed.odd")
+    got = run_ssp(tmp_path, export_system_ssp(tmp_path / "typed3.ssp", scenario_ssp_system(sc)),
+                  exact + ("typed.r_sum", "typed.r_echo"), H, N)
+    swim = _master(sc.system_arguments())
+    _assert_equal(got, swim, exact)
+    assert np.array_equal(got["typed.r_echo"][:-1], swim.signal("typed.r_echo")[1:])
+    assert np.allclose(got["typed.r_sum"], swim.signal("typed.r_sum"), rtol=1e-15, atol=1e-16)
+    assert got["typed.count"][-1] == N and got["typed.r_sum"][-1] > 0.2
 
 
 @pytest.fixture(scope="module")

@@ -326,11 +326,13 @@ def test_bad_parameters_are_one_line_naming_them(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.fmu"]
 
 
-def test_an_fmi3_fmu_is_refused_in_one_line_saying_why(fmi_builds, tmp_path):
-    """The master runs FMI 3.0 FMUs, but no SSP importer tried does (docs/interop.md): the
-    export names the FMU, the version and the FMI 2.0 build to take, and writes nothing."""
-    with pytest.raises(InputError, match=r"the FMU of instance 'pike': .*Pike\.fmu: an FMI 3\.0 FMU: the SSP "
-                                         r"export takes FMI 2\.0 FMUs only .*name the FMI 2\.0 build"):
+def test_an_fmi3_twin_is_refused_in_one_line_saying_why(fmi_builds, tmp_path):
+    """The FMI 3.0 pike, connected by its arrays: SSP 1.0 connects no array, and no SSP
+    importer tried connects an FMI 3.0 array (docs/interop.md): the export names the
+    connection, the array and the FMI 2.0 build to take, and writes nothing."""
+    with pytest.raises(InputError, match=r"connection ncpg\.theta\[1\] -> pike\.theta\[1\]: instance 'pike': "
+                                         r"'theta\[1\]' is an element of the FMI 3\.0 array variable 'theta' of "
+                                         r"Pike\.fmu: .*export the FMI 2\.0 build"):
         export_ssp(tmp_path / "x.ssp", pike_fmu=fmi_builds["Pike"][1])
     assert not (tmp_path / "x.ssp").exists()
 

@@ -54,7 +54,7 @@ def add_parsers(sub) -> None:
     p.set_defaults(func=_export_firmware)
 
     p = sub.add_parser("export-ssp", help="write a system (the paper's, a configuration's or a scenario's) as an "
-                                          "SSP 1.0 file (fmpy.ssp and OSP libcosim run it; docs/interop.md)")
+                                          "SSP 1.0 file (fmpy.ssp, OSP libcosim and OMSimulator run it; docs/interop.md)")
     p.add_argument("out", help="the .ssp file to write")
     p.add_argument("--scenario", default=None, help="the scenario's system: its FMUs, connections, parameters, CPG "
                                                     "start command, step and duration (its disturbances are not "

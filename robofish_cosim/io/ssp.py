@@ -15,7 +15,8 @@ table's own FMUs) goes into the archive as
   resources/RoboFish.ssv bound to the system (names "<instance>.<variable>", fmpy's
   parameter_set): every parameter and start value the scenario sets (the configuration's,
   the servo's, [parameters.*], the CPG start command), typed as the FMU declares it;
-- resources/README.txt: the same in words, and how to run it in fmpy and libcosim.
+- resources/README.txt: the same in words, and how to run it in fmpy, libcosim and
+  OMSimulator (FMI 3.0 components: OMSimulator only).
 
 A scenario's disturbances (currents, faults), its CPG schedule and an agent controller are
 time functions or programs of the scenario, not FMUs: the archive holds the system under
@@ -108,14 +109,15 @@ def readme_text(system: SSPSystem) -> str:
                   f"stop time {system.duration!r} s.",
               f"robofish-cosim's master couples this system {system.scheme}"
               + (f" in the order {', '.join(system.order)}" if system.scheme == "gauss-seidel" else "")
-              + "; fmpy's simulate_ssp and OSP libcosim's fixed-step algorithm couple Jacobi",
+              + "; fmpy's simulate_ssp, OSP libcosim's fixed-step algorithm and OMSimulator couple Jacobi",
               "(every component steps from the outputs of the previous communication point).", ""]
     if system.not_exported:
         lines += ["Not exported (time functions or programs of the scenario, not FMUs):"]
         lines += [f"  - {w}" for w in system.not_exported] + [""]
     if system.undeclared:
         lines += ["Recorded outputs not declared as connectors (fmpy cannot read a String, libcosim refuses an "
-                  "Enumeration connector; read them by variable name):", "  " + ", ".join(system.undeclared), ""]
+                  "Enumeration connector, SSP 1.0 has no array connector; read them by variable name):",
+                  "  " + ", ".join(system.undeclared), ""]
     prefixed = fmpy_prefix_clashes(system)
     if prefixed:
         lines += ["fmpy's simulate_ssp gives a component every parameter whose name starts with the component's "
@@ -127,7 +129,16 @@ def readme_text(system: SSPSystem) -> str:
               "parameter_set=fmpy_parameter_set(PATH))",
               f"  (fmpy's own read_ssv(PATH, '{system.ssv}') sets every Boolean true and fails on a String.)",
               "OSP libcosim:", "  from libcosimpy.CosimExecution import CosimExecution",
-              "  CosimExecution.from_ssp_file(PATH).simulate_until(stop_time_in_ns)", ""]
+              "  CosimExecution.from_ssp_file(PATH).simulate_until(stop_time_in_ns)",
+              "OMSimulator 3.0 (its Python API; the step is not read from the SSD):",
+              "  from OMSimulator import SSP, CRef",
+              f"  m = SSP(PATH).instantiate(); m.setFixedStepSize({system.step!r}); m.setStopTime(STOP); m.initialize()",
+              f"  each step: t = t + {system.step!r}; m.stepUntil(t); m.getValue(CRef('{system.name}', 'pike', 'x'))",
+              "  (its time is the float sum of its steps: simulate() to a stop time that sum falls short of ends in a",
+              "  step of about 1e-13 s, which the pike refuses)", ""]
+    if any(c.fmi_version.startswith("3") for c in system.components.values()):
+        lines += ["FMI 3.0 components: fmpy's simulate_ssp instantiates FMI 1.0 and 2.0 FMUs only, and libcosim",
+                  "crashes adding one; OMSimulator 3.0 runs this archive.", ""]
     return "\n".join(lines)
 
 

@@ -15,12 +15,21 @@ declared where every importer here reads its type (Real, Integer, Boolean); a St
 connector) is declared only where it is connected: `undeclared` lists them.
 
 FMI versions: a component is its FMU file and its variables with SSP types; the FMI type
-names of both standards map onto SSP's (`SSP_TYPES`), so an FMI 3.0 FMU in a system is
-another component (as soon as the master's FMU reader accepts one: today it reads FMI 2.0).
+names of both standards map onto SSP 1.0's (`SSP_TYPES`: Float64 a Real, Int32 an Integer),
+so an FMI 3.0 FMU is another component, and the archive stays SSP 1.0.  An FMI 3.0 array
+variable is not: SSP 1.0's connectors and SSV parameters are scalar and name a variable of
+the FMU, which has none per element ("theta[1]" is the master's name of an element, not a
+variable of the FMU), and SSP 2.0's array connectors no importer tried reads (OMSimulator
+3.0 gets and sets an FMI 3.0 variable as one value).  A connection to or a start value of
+an array or an element is refused in one line (`array_refusal`); a recorded array output
+is `undeclared`.  So an FMI 3.0 FMU exports where the system touches only its scalars (a
+user's FMU fed pike.u); the FMI 3.0 twins, connected by their arrays, do not
+(docs/interop.md).
 """
 from __future__ import annotations
 
 import hashlib
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -50,6 +59,8 @@ class Variable:
     """SSP type (SSP_TYPES' values)."""
     enumeration: str | None = None
     """The declared type's name of an Enumeration."""
+    array: bool = False
+    """An FMI 3.0 array variable (it has Dimension elements)."""
 
 
 @dataclass
@@ -134,17 +145,33 @@ def _model_description(path: Path, what: str):
         md = read_fmu(path, test_members=False, fmi3=True)
     except (FMUError, FileNotFoundError) as e:
         raise InputError(f"{what}: {e}") from None
-    if md.fmiVersion != "2.0":
-        raise InputError(f"{what}: {path}: an FMI {md.fmiVersion} FMU: the SSP export takes FMI 2.0 FMUs only (no "
-                         "importer tried runs an SSP of FMI 3.0 FMUs, and SSP 1.0 connects no arrays: "
-                         "docs/interop.md); name the FMI 2.0 build (fmus/*.fmu)")
+    if md.fmiVersion not in ("2.0", "3.0"):
+        raise InputError(f"{what}: {path}: an FMI {md.fmiVersion} FMU: the SSP export takes FMI 2.0 and 3.0 FMUs")
     return md
 
 
 def _variable(v) -> Variable:
     t = getattr(v, "declaredType", None)
     return Variable(v.name, v.causality, SSP_TYPES.get(v.type, v.type),
-                    t.name if v.type == "Enumeration" and t is not None else None)
+                    t.name if v.type == "Enumeration" and t is not None else None, bool(getattr(v, "dimensions", None)))
+
+
+_ELEMENT = re.compile(r"(?P<array>.+)\[[0-9, ]+\]")
+
+
+def array_refusal(comp: Component, name: str) -> str | None:
+    """Why `name` of `comp` has no SSP 1.0 connector or SSV value, where it is an FMI 3.0
+    array variable or one of its elements ("theta[1]"); None otherwise."""
+    m = _ELEMENT.fullmatch(name)
+    array = name if name in comp.variables else m.group("array") if m else None
+    v = comp.variables.get(array) if array else None
+    if v is None or not v.array:
+        return None
+    what = f"'{name}' is an element of" if array != name else f"'{name}' is"
+    return (f"{what} the FMI 3.0 array variable '{array}' of {comp.fmu.name}: SSP 1.0 connectors and SSV values "
+            "name scalar variables of the FMU (it has none per element), and no SSP importer tried connects an FMI "
+            "3.0 array (OMSimulator 3.0 reads it as one value; docs/interop.md); export the FMI 2.0 build "
+            "(fmus/*.fmu), whose elements are variables")
 
 
 def _unique(stem: str, suffix: str, taken: dict[str, str]) -> str:
@@ -161,6 +188,9 @@ def _unique(stem: str, suffix: str, taken: dict[str, str]) -> str:
 def _value(comp: Component, key: str, value: Any, where: str) -> tuple[str, Any]:
     """A start value as the FMU declares the variable; InputError naming `where` if it has
     no such variable, or the value does not fit its type."""
+    refusal = array_refusal(comp, key)
+    if refusal:
+        raise InputError(f"{where} = {value!r}: {refusal}")
     v = comp.variables.get(key)
     if v is None:
         raise InputError(f"{where} = {value!r}: {comp.fmu.name} has no variable '{key}'")
@@ -184,6 +214,9 @@ def _declare_connectors(system: SSPSystem, description: SystemDescription, prefi
     for src, tgt in system.connections:
         for ref, kind in ((src, "output"), (tgt, "input")):
             inst, var = ref.split(".", 1)
+            refusal = array_refusal(system.components[inst], var)
+            if refusal:
+                raise InputError(f"{prefix}connection {src} -> {tgt}: instance '{inst}': {refusal}")
             v = system.components[inst].variables.get(var)
             if v is None or v.causality != kind:
                 raise InputError(f"{prefix}connection {src} -> {tgt}: {ref} is not an {kind} of "
@@ -200,6 +233,11 @@ def _declare_connectors(system: SSPSystem, description: SystemDescription, prefi
         names = list(recorded) if recorded is not None else [n for n, v in comp.variables.items()
                                                               if v.causality == "output"]
         for var in names:
+            if array_refusal(comp, var):
+                array = _ELEMENT.fullmatch(var).group("array") if var not in comp.variables else var
+                if comp.variables[array].causality == "output" and f"{inst}.{array} (array)" not in system.undeclared:
+                    system.undeclared.append(f"{inst}.{array} (array)")
+                continue
             v = comp.variables.get(var)
             if v is None or v.causality != "output" or var in wanted[inst]:
                 continue
