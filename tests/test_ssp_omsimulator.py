@@ -104,6 +104,30 @@ def test_a_users_fmu_runs_in_omsimulator_like_the_master(tmp_path):
     assert got["typed.count"][-1] == N
 
 
+def test_two_instances_and_an_enumeration_connection_run_in_omsimulator(tmp_path):
+    """Two instances of the typed FMU (one resources/typed.fmu), connected Integer, Boolean
+    and Enumeration, which neither fmpy nor libcosim runs: the Enumeration arrives (t2's mode
+    after t1's, "fast", the master's), the fish and t1 bit for bit; t2's direct-feedthrough
+    echoes of those inputs one step ahead of the master's record (above; i_echo = i_in +
+    count adds this step's count to the next step's input: one less)."""
+    typed = typed_fmu(tmp_path)
+    fmus = [{"name": "t1", "path": str(typed)}, {"name": "t2", "path": str(typed)}]
+    connections = [{"from": "t1.count", "to": "t2.i_in"}, {"from": "t1.odd", "to": "t2.b_in"},
+                   {"from": "t1.e_echo", "to": "t2.e_in"}, {"from": "pike.u", "to": "t1.r_in"}]
+    sc = parse_scenario({"name": "two", "duration": T, "configuration": "paper",
+                         "system": {"fmu": fmus, "connection": connections}}, str(tmp_path / "two.toml"), tmp_path)
+    exact = ("pike.x", "t1.count", "t1.r_sum", "t2.e_echo")
+    got = run_ssp(tmp_path, export_system_ssp(tmp_path / "two.ssp", scenario_ssp_system(sc)),
+                  exact + ("t2.i_echo", "t2.b_echo", "t2.r_echo"), H, N)
+    swim = _master(sc.system_arguments())
+    _assert_equal(got, swim, ("pike.x", "t1.count", "t2.e_echo"))
+    assert set(got["t2.e_echo"]) == {3}  # fast: after t1's slow (without the connection: slow)
+    assert np.allclose(got["t1.r_sum"], swim.signal("t1.r_sum"), rtol=1e-15, atol=1e-16)
+    for name in ("t2.b_echo", "t2.r_echo"):
+        assert np.array_equal(got[name][:-1], swim.signal(name)[1:]), name
+    assert np.array_equal(got["t2.i_echo"][:-1], swim.signal("t2.i_echo")[1:] - 1)
+
+
 def test_an_fmi3_users_fmu_runs_in_omsimulator_like_the_master(tmp_path):
     """FMI 2.0 and 3.0 in one SSP: the servo configuration with the FMI 3.0 typed test FMU
     fed pike.u (its scalars connected and recorded, its arrays not: test_ssp_fmi3.py).
@@ -126,7 +150,8 @@ def fmi3_twins(tmp_path_factory) -> dict[str, object]:
     """The FMI 3.0 builds of NCPG and Pike (linux64, into a private folder)."""
     out = fmi_out(tmp_path_factory.mktemp("fmi3"), 3)
     folders = {fmu_build.load_model(f).name: f for f in fmu_build.model_folders()}
-    return {m: build_model(folders[m], out, False, validate=False, win64=False, fmi_version=3) for m in ("NCPG", "Pike")}
+    return {m: build_model(folders[m], out, False, validate=False, win64=False, fmi_version=3)
+            for m in ("NCPG", "Pike")}
 
 
 def test_omsimulator_reads_an_fmi3_array_variable_as_one_value(tmp_path, fmi3_twins):

@@ -132,7 +132,8 @@ def readme_text(system: SSPSystem) -> str:
               "  CosimExecution.from_ssp_file(PATH).simulate_until(stop_time_in_ns)",
               "OMSimulator 3.0 (its Python API; the step is not read from the SSD):",
               "  from OMSimulator import SSP, CRef",
-              f"  m = SSP(PATH).instantiate(); m.setFixedStepSize({system.step!r}); m.setStopTime(STOP); m.initialize()",
+              f"  m = SSP(PATH).instantiate(); m.setFixedStepSize({system.step!r}); m.setStopTime(STOP)",
+              "  m.initialize(); t = 0.0",
               f"  each step: t = t + {system.step!r}; m.stepUntil(t); m.getValue(CRef('{system.name}', 'pike', 'x'))",
               "  (its time is the float sum of its steps: simulate() to a stop time that sum falls short of ends in a",
               "  step of about 1e-13 s, which the pike refuses)", ""]
