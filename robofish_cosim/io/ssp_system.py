@@ -170,8 +170,8 @@ def array_refusal(comp: Component, name: str) -> str | None:
     what = f"'{name}' is an element of" if array != name else f"'{name}' is"
     return (f"{what} the FMI 3.0 array variable '{array}' of {comp.fmu.name}: SSP 1.0 connectors and SSV values "
             "name scalar variables of the FMU (it has none per element), and no SSP importer tried connects an FMI "
-            "3.0 array (OMSimulator 3.0 reads it as one value; docs/interop.md); export the FMI 2.0 build "
-            "(fmus/*.fmu), whose elements are variables")
+            "3.0 array (OMSimulator 3.0 reads it as one value; docs/interop.md); of the twins, export the FMI 2.0 "
+            "builds (fmus/*.fmu), whose elements are variables")
 
 
 def _unique(stem: str, suffix: str, taken: dict[str, str]) -> str:
