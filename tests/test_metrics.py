@@ -8,10 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from robofish_cosim.task.metrics import (SwimInputs, Window, cost_of_transport, mean_rate, net_speed, phase_summary,
+from robofish_cosim.task.metrics import (SwimInputs, Window, cost_of_transport, mean_rate, net_speed,
                                          point_lateral_velocity, positive_power, speed_through_water,
                                          strouhal_number, swim_metrics, tail_excursion, yaw_amplitude)
 from robofish_cosim.task.paper import G
+from robofish_cosim.task.span_metrics import phase_summary
 
 H = 0.01
 

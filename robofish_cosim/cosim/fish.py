@@ -37,8 +37,9 @@ from .plan import GAUSS_SEIDEL
 from .snapshot import Snapshot
 from .system import CPG_INPUTS, CURRENT_INPUTS, PIKE_NCPG, SystemDescription
 from ..task.command import CPGCommand, cpg_inputs
-from ..task.metrics import DEFAULT_IMU_DISTANCE, SwimInputs, swim_metrics
+from ..task.metrics import DEFAULT_IMU_DISTANCE, SwimInputs
 from ..task.paper import JOINTS
+from ..task.span_metrics import concatenated, spans_metrics
 from ..task.window_metrics import whole_periods, window_metrics_dicts
 
 #: Default communication step (s); docs/accuracy.md says why.
@@ -159,8 +160,9 @@ def recorded_swim(master, k0: int, rows: np.ndarray) -> Swim:
 def metrics_of_windows(windows: Sequence[tuple["PikeSystem", np.ndarray, np.ndarray, float]]) -> list[dict]:
     """`PikeSystem.window_metrics` of each (system, t, rows, imu_distance): the windows of
     at most one period (a step's measured window) with the same frequency, fish, IMU point
-    and number of samples in one pass (task/window_metrics.py), the others one by one
-    (`swim_metrics`); the same figures for a window whatever it is measured with."""
+    and number of samples in one pass (task/window_metrics.py), the others (more than one
+    period) in one pass of task/span_metrics.py each group, `swim_metrics` to the bit; the
+    same figures for a window whatever it is measured with."""
     from .body import BodyGeometry
     out: list[dict | None] = [None] * len(windows)
     groups: dict[tuple, list[int]] = {}
@@ -174,8 +176,11 @@ def metrics_of_windows(windows: Sequence[tuple["PikeSystem", np.ndarray, np.ndar
         groups.setdefault((facts[-1], len(t), missing, min(periods, 2)), []).append(i)
     for (fact, *_), members in groups.items():
         got = window_metrics_dicts([inputs[i] for i in members], *fact)
+        if got is None:  # more than a period: swim_metrics of each, all in one pass
+            joined, first, last = concatenated([inputs[i] for i in members])
+            got = spans_metrics(joined, first, last, [fact[0]] * len(members), *fact[1:])
         for n, i in enumerate(members):
-            out[i] = got[n] if got is not None else swim_metrics(inputs[i], *fact)
+            out[i] = got[n]
     return out
 
 

@@ -30,8 +30,9 @@ import numpy as np
 
 from ..cosim.body import BodyGeometry
 from ..cosim.fish import swim_input_signals, swim_inputs
-from ..task.metrics import SwimInputs, point_lateral_velocity, swim_metrics
+from ..task.metrics import SwimInputs, point_lateral_velocity
 from ..task.period_metrics import swim_metrics_per_period
+from ..task.span_metrics import spans_metrics
 from .channels import Column
 from .trace import TraceWriter
 
@@ -147,9 +148,9 @@ class MetricChannels:
         window = s.take(slice(ends[0] - steps, ends[-1] + 1))
         args = (frequency, self.mass, self.geometry.length, self.imu_distance)
         m = swim_metrics_per_period(window, steps, *args)
-        if m is None:  # not a whole number of steps: as swim_metrics has each
-            each = [swim_metrics(window.take(slice(k * steps, (k + 1) * steps + 1)), *args)
-                    for k in range(len(ends))]
+        if m is None:  # not a whole number of steps: swim_metrics of each, in one pass
+            k = np.arange(len(ends))
+            each = spans_metrics(window, k * steps, (k + 1) * steps, [frequency] * len(ends), *args[1:])
             m = {name: np.array([np.nan if e.get(name) is None else e[name] for e in each], float)
                  for name, _, _, _ in self.fields}
         return np.column_stack([np.asarray(m[name], float).reshape(len(ends), size)

@@ -23,7 +23,7 @@ Metrics (module functions, formula and unit in each docstring):
     mean_rate                      difference of a running integral over whole periods / time
     cost_of_transport              energy / (m g distance through the water), 1
 
-Per phase (`phase_summary`): phases are cut at t = 0, every disturbance's start /
+Per phase (`task.span_metrics.phase_summary`): phases are cut at t = 0, every disturbance's start /
 end-of-ramp / end, every scheduled CPG change, and the end of the run.  Inside a phase
 the first `settle_periods` periods are skipped (the fish has not settled yet) unless that
 would leave less than one period.  Keys (docs/scenarios.md, "summary.json"):
@@ -305,23 +305,35 @@ class SwimInputs:
 def swim_metrics(s: SwimInputs, frequency: float, mass: float, body_length: float,
                  imu_distance: float = DEFAULT_IMU_DISTANCE) -> dict:
     """The metrics of the module docstring over the whole periods of a window of samples
-    (keys as in summaries).  Needs at least two samples."""
+    (keys as in summaries).  Needs at least two samples.  The reference, window by window
+    and period by period, of the vectorised passes (task/span_metrics.py, task/window_metrics.py)."""
     period = 1.0 / frequency if frequency > 0 else float(s.t[-1] - s.t[0])
     w = Window.of(s.t, period)
+    per_period = (lateral_range_per_period(s.t, s.v, w),
+                  lateral_range_per_period(s.t, point_lateral_velocity(s.v, s.r, imu_distance), w),
+                  yaw_amplitude(s.t, s.psi, w), tail_excursion(s.t, s.tip_x, s.tip_y, s.x, s.y, s.psi, w))
+    return window_swim_metrics(s, w, frequency, mass, body_length, imu_distance, *per_period)
+
+
+def window_swim_metrics(s: SwimInputs, w: Window, frequency: float, mass: float, body_length: float,
+                        imu_distance: float, lateral: float, lateral_imu: float, yaw: float,
+                        excursion: float) -> dict:
+    """`swim_metrics` of the window `w` of `s`, given its per-period means (however they were
+    computed): `lateral_range_per_period` of v and of the IMU's point, `yaw_amplitude`,
+    `tail_excursion`."""
     inside = _inside(np.asarray(s.t, float), w.t0, w.t1)
     through_water = speed_through_water(s.t, s.x, s.y, s.current_x, s.current_y, w)
-    excursion = tail_excursion(s.t, s.tip_x, s.tip_y, s.x, s.y, s.psi, w)
     joint_power = mean_rate(s.t, s.work, w)
     positive = float(np.sum(mean_rate(s.t, s.positive_work, w)))
     m = {"mean_forward_speed": float(np.mean(np.asarray(s.u)[inside][1:] if np.sum(inside) > 1 else s.u)),
-         "lateral_velocity_range": lateral_range_per_period(s.t, s.v, w),
+         "lateral_velocity_range": lateral,
          "mean_ground_velocity": [float(np.mean(np.asarray(c)[inside][1:] if np.sum(inside) > 1 else c))
                                   for c in (s.vx, s.vy)],
          "net_speed": net_speed(s.t, s.x, s.y, w),
          "speed_through_water": through_water,
          "imu_distance": float(imu_distance),
-         "lateral_velocity_range_imu": lateral_range_per_period(s.t, point_lateral_velocity(s.v, s.r, imu_distance), w),
-         "head_yaw_amplitude_deg": float(np.degrees(yaw_amplitude(s.t, s.psi, w))),
+         "lateral_velocity_range_imu": lateral_imu,
+         "head_yaw_amplitude_deg": float(np.degrees(yaw)),
          "tail_excursion": excursion,
          "tail_excursion_body_lengths": excursion / body_length,
          "strouhal_number": strouhal_number(excursion, frequency, through_water),
@@ -342,38 +354,3 @@ def swim_metrics(s: SwimInputs, frequency: float, mass: float, body_length: floa
     if s.thermal_load is not None:
         m["max_thermal_load"] = np.max(np.asarray(s.thermal_load)[inside], axis=0).tolist()
     return m
-
-
-def phase_summary(s: SwimInputs, frequency: np.ndarray, boundaries: list[float], duration: float,
-                  settle_periods: float, mass: float, body_length: float,
-                  imu_distance: float = DEFAULT_IMU_DISTANCE, label_at=None) -> list[dict]:
-    """Metrics per phase (module docstring) of a run's samples `s` (the first at t = 0,
-    the initial state); `frequency` (n,) the CPG's frequency at each sample; `label_at(t)`
-    names the phase."""
-    t = np.asarray(s.t, float)
-    cuts = [0.0] + sorted(b for b in set(boundaries) if 0.0 < b < duration) + [duration]
-    out = []
-    for a, b in zip(cuts[:-1], cuts[1:]):
-        inside = (t > a + 1e-12) & (t <= b + 1e-12)
-        if not np.any(inside):
-            continue
-        f = float(frequency[np.argmax(inside)])
-        period = 1.0 / f if f > 0 else b - a
-        settle = settle_periods * period
-        start = a + settle if b - (a + settle) >= period - 1e-9 else a
-        w = np.where(inside & (t > start + 1e-12))[0]
-        idx = np.where(inside)[0]
-        i0 = max(idx[0] - 1, 0)
-        m: dict = {}
-        if len(w):
-            win = np.concatenate([[max(w[0] - 1, 0)], w])  # from the sample at the window's start
-            if len(win) >= 2 and t[win[-1]] > t[win[0]]:
-                m = swim_metrics(s.take(win), f, mass, body_length, imu_distance)
-        xs, ys = np.asarray(s.x)[i0:idx[-1] + 1], np.asarray(s.y)[i0:idx[-1] + 1]
-        m.update({"start": a, "end": b, "measured_from": start,
-                  "settled": start > a, "label": label_at(0.5 * (a + b)) if label_at else "",
-                  "distance": float(np.sum(np.hypot(np.diff(xs), np.diff(ys)))),
-                  "displacement": [float(xs[-1] - xs[0]), float(ys[-1] - ys[0])]})
-        out.append(m)
-    return out
-

@@ -1,5 +1,5 @@
 """summary.json of a `robofish run`: the run's status, settings, timing, FMUs, files, warnings
-and its per-phase metrics (task.metrics.phase_summary of the recorded rows)."""
+and its per-phase metrics (task.span_metrics.phase_summary of the recorded rows)."""
 from __future__ import annotations
 
 import json
@@ -8,7 +8,7 @@ from ... import __version__
 from ...cosim.body import BodyGeometry
 from ...cosim.fish import PikeSystem, swim_inputs
 from ...scenario import Scenario
-from ...task.metrics import phase_summary
+from ...task.span_metrics import phase_summary
 
 
 def summary_bytes(summary: dict) -> bytes:
