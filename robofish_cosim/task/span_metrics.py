@@ -37,90 +37,83 @@ def concatenated(windows: Sequence[SwimInputs]) -> tuple[SwimInputs, np.ndarray,
     return joined, last - lengths + 1, last
 
 
-class _At:
-    """np.interp of signals at times `x` (one per row), each row in the span lo..hi of the
-    samples: np.interp's own formula and cases (compiled_base.c), elementwise."""
-
-    def __init__(self, t: np.ndarray, x: np.ndarray, lo: np.ndarray, hi: np.ndarray, j: np.ndarray):
-        self.x, self.lo, self.hi = x, lo, hi
-        self.j = np.clip(j, lo, hi - 1)  # dx[j] <= x < dx[j + 1]
-        self.tj, self.tj1 = t[self.j], t[self.j + 1]
-        self.exact = x == self.tj
-        self.right, self.left = x >= t[hi], x < t[lo]
-
-    def of(self, v: np.ndarray, vj=None, vj1=None) -> np.ndarray:
-        """The signal v (samples, or its values at j and j + 1 given) at x."""
-        vj = v[self.j] if vj is None else vj
-        vj1 = v[self.j + 1] if vj1 is None else vj1
-        with np.errstate(all="ignore"):
-            slope = (vj1 - vj) / (self.tj1 - self.tj)
-            r = slope * (self.x - self.tj) + vj
-            bad = np.isnan(r)
-            if np.any(bad):  # as np.interp: from the other end, then the flat value
-                alt = slope * (self.x - self.tj1) + vj1
-                r = np.where(bad, np.where(np.isnan(alt) & (vj == vj1), vj, alt), r)
-        r = np.where(self.exact, vj, r)
-        if v is not None:
-            r = np.where(self.right, v[self.hi], r)
-            r = np.where(self.left, v[self.lo], r)
-        return r
+def _interpolated(x, t_j, t_j1, v_j, v_j1, v_lo, v_hi, exact, right, left) -> np.ndarray:
+    """np.interp of a signal at x from its values at the samples j, j + 1 around x (dx[j] <= x
+    < dx[j + 1]) and at the span's ends lo, hi: np.interp's own formula and cases
+    (numpy's compiled_base.c), elementwise."""
+    slope = (v_j1 - v_j) / (t_j1 - t_j)
+    r = slope * (x - t_j) + v_j
+    bad = np.isnan(r)
+    if bad.any():  # as np.interp: from the other end, then the flat value
+        alt = slope * (x - t_j1) + v_j1
+        r = np.where(bad, np.where(np.isnan(alt) & (v_j == v_j1), v_j, alt), r)
+    return np.where(left, v_lo, np.where(right, v_hi, np.where(exact, v_j, r)))
 
 
 def _per_period(s: SwimInputs, windows: list[tuple[int, int, Window]], imu_distance: float) -> list[tuple]:
     """(lateral range of v, of the IMU's point, yaw amplitude, tail excursion) of each
     window (first, last, Window), as `swim_metrics` has them."""
     t = np.asarray(s.t, float)
-    counts = np.array([max(w.periods, 1) for _, _, w in windows])
+    facts = np.array([(f, l, w.t0, w.t1, w.period, w.periods) for f, l, w in windows], float)
+    counts = np.maximum(facts[:, 5], 1).astype(np.int64)
     row = np.repeat(np.arange(len(windows)), counts)  # each period's window
-    k = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)  # its number in the window
-    lo = np.array([a for a, _, _ in windows])[row]
-    hi = np.array([b for _, b, _ in windows])[row]
-    t0, period = np.array([w.t0 for *_, w in windows])[row], np.array([w.period for *_, w in windows])[row]
-    whole = np.array([w.periods > 0 for *_, w in windows])[row]
+    k = np.arange(len(row)) - np.repeat(np.cumsum(counts) - counts, counts)  # its number in the window
+    lo, hi = facts[row, 0].astype(np.int64), facts[row, 1].astype(np.int64)
+    t0, period, whole = facts[row, 2], facts[row, 4], facts[row, 5] > 0
     a = np.where(whole, t0 + k * period, t0)  # Window.edges
-    b = np.where(whole, t0 + (k + 1) * period, np.array([w.t1 for *_, w in windows])[row])
+    b = np.where(whole, t0 + (k + 1) * period, facts[row, 3])
     h = 1e-9 * np.maximum(1.0, np.abs(b))  # _inside: the samples in [a - h, b + h]
-    search = [(np.searchsorted(t[f:l + 1], a[row == i] - h[row == i], "left") + f,
-               np.searchsorted(t[f:l + 1], b[row == i] + h[row == i], "right") - 1 + f,
-               np.searchsorted(t[f:l + 1], a[row == i], "right") - 1 + f,
-               np.searchsorted(t[f:l + 1], b[row == i], "right") - 1 + f) for i, (f, l, _) in enumerate(windows)]
-    first_in, last_in, ja, jb = (np.concatenate(c) for c in zip(*search))
+    n = len(row)
+    if len(windows) == 1:
+        f, l = windows[0][0], windows[0][1]
+        first_in = np.searchsorted(t[f:l + 1], a - h, "left") + f
+        found = np.searchsorted(t[f:l + 1], np.concatenate([b + h, a, b]), "right") - 1 + f
+    else:
+        first_in, found = np.empty(n, np.int64), np.empty(3 * n, np.int64)
+        ends = np.cumsum(counts)
+        for (f, l, _), e, c in zip(windows, ends, counts):
+            first_in[e - c:e] = np.searchsorted(t[f:l + 1], a[e - c:e] - h[e - c:e], "left") + f
+            found[[*range(e - c, e), *range(n + e - c, n + e), *range(2 * n + e - c, 2 * n + e)]] = \
+                np.searchsorted(t[f:l + 1], np.concatenate([b[e - c:e] + h[e - c:e], a[e - c:e], b[e - c:e]]),
+                                "right") - 1 + f
+    last_in = found[:n]
     if np.any(last_in < first_in):
         raise _Unmeasurable
+    # the edges a (rows :n) and b (rows n:) of every period, between their samples j and j + 1
+    x, lo2, hi2 = np.concatenate([a, b]), np.concatenate([lo, lo]), np.concatenate([hi, hi])
+    j = np.minimum(np.maximum(found[n:], lo2), hi2 - 1)
+    t_j, t_j1 = t[j], t[j + 1]
+    cases = (x == t_j, x >= t[hi2], x < t[lo2])
+    at = np.concatenate([j, j + 1, lo2, hi2])
+    psi, px, py = (np.asarray(c, float) for c in (s.psi, s.x, s.y))
+    values = np.stack([psi[at], px[at], py[at]]).reshape(3, 4, 2 * n).transpose(1, 0, 2)
+    psi_e, x_e, y_e = _interpolated(x, t_j, t_j1, *values, *cases)  # (all three at once, row by row)
     idx = np.minimum(first_in[:, None] + np.arange(int(np.max(last_in - first_in)) + 1), last_in[:, None])
-    at_a, at_b = _At(t, a, lo, hi, ja), _At(t, b, lo, hi, jb)  # (padding: the last sample again)
-
-    def ptp(values: np.ndarray) -> np.ndarray:
-        return values.max(axis=1) - values.min(axis=1)
-
-    def detrended(values: np.ndarray, va: np.ndarray, vb: np.ndarray) -> np.ndarray:  # _detrended, per row
-        return values - (va[:, None] + (vb - va)[:, None] * (t[idx] - a[:, None]) / (b - a)[:, None])
-
-    v, psi = np.asarray(s.v, float), np.asarray(s.psi, float)
-    lateral = ptp(v[idx])
-    lateral_imu = ptp(point_lateral_velocity(v, s.r, imu_distance)[idx])
-    yaw = 0.5 * ptp(detrended(psi[idx], at_a.of(psi), at_b.of(psi)))
-    x, y = np.asarray(s.x, float), np.asarray(s.y, float)
-    d = np.stack([at_b.of(x) - at_a.of(x), at_b.of(y) - at_a.of(y)])  # tail_excursion's path in each period
+    # (padding: the last sample again, which max - min does not see)
+    d = np.stack([x_e[n:] - x_e[:n], y_e[n:] - y_e[:n]])  # tail_excursion's path in each period
     norm = np.hypot(d[0], d[1])
     moving = norm > 1e-9
     e = d / np.where(moving, norm, 1.0)
     for p in np.flatnonzero(~moving):  # the mean heading where the head did not move
-        mean_heading = float(np.mean(psi[idx[p, 0]:last_in[p] + 1]))
+        mean_heading = float(np.mean(psi[first_in[p]:last_in[p] + 1]))
         e[:, p] = np.array([np.cos(mean_heading), np.sin(mean_heading)])
     tip_x, tip_y = np.asarray(s.tip_x, float), np.asarray(s.tip_y, float)
+    e2 = np.concatenate([e, e], axis=1)
+    tip = -tip_x[at].reshape(4, 2 * n) * e2[1] + tip_y[at].reshape(4, 2 * n) * e2[0]  # across the path, at the edges
+    tip_e = _interpolated(x, t_j, t_j1, *tip, *cases)
+    t_in = t[idx]
 
-    def across(i: np.ndarray) -> np.ndarray:  # the tip's lateral position at the samples i, per row
-        return -tip_x[i] * e[1].reshape((-1,) + (1,) * (i.ndim - 1)) + tip_y[i] * e[0].reshape((-1,) + (1,) * (i.ndim - 1))
+    def detrended(values: np.ndarray, edges: np.ndarray) -> np.ndarray:  # _detrended, per row
+        va, vb = edges[:n, None], edges[n:, None]
+        return values - (va + (vb - va) * (t_in - a[:, None]) / (b - a)[:, None])
 
-    la = np.where(at_a.right, across(at_a.hi), np.where(at_a.left, across(at_a.lo), at_a.of(None, across(at_a.j),
-                                                                                           across(at_a.j + 1))))
-    lb = np.where(at_b.right, across(at_b.hi), np.where(at_b.left, across(at_b.lo), at_b.of(None, across(at_b.j),
-                                                                                           across(at_b.j + 1))))
-    excursion = ptp(detrended(across(idx), la, lb))
-    ends = np.cumsum(counts)
-    return [tuple(float(np.mean(q[e0 - c:e0])) for q in (lateral, lateral_imu, yaw, excursion))
-            for e0, c in zip(ends, counts)]
+    v = np.asarray(s.v, float)
+    inside = np.stack([v[idx], point_lateral_velocity(v, s.r, imu_distance)[idx], detrended(psi[idx], psi_e),
+                       detrended(-tip_x[idx] * e[1][:, None] + tip_y[idx] * e[0][:, None], tip_e)])
+    ptp = inside.max(axis=2) - inside.min(axis=2)
+    ptp[2] *= 0.5  # yaw_amplitude: half the range
+    # each window's mean over its periods: np.mean's sum and division (a row's sum as a 1-d array's)
+    return [tuple((ptp[:, e0 - c:e0].sum(axis=1) / c).tolist()) for e0, c in zip(np.cumsum(counts), counts)]
 
 
 class _Unmeasurable(Exception):
@@ -142,7 +135,8 @@ def spans_metrics(s: SwimInputs, first: Sequence[int], last: Sequence[int], freq
         else:
             out[i] = swim_metrics(w, float(frequency[i]), mass, body_length, imu_distance)
     try:
-        per_period = _per_period(s, [(f, l, w) for _, f, l, w, _ in todo], imu_distance) if todo else []
+        with np.errstate(all="ignore"):  # (as swim_metrics: nan where it has nan)
+            per_period = _per_period(s, [(f, l, w) for _, f, l, w, _ in todo], imu_distance) if todo else []
     except _Unmeasurable:
         per_period = [None] * len(todo)
     for (i, _f, _l, w, fr), pp in zip(todo, per_period):
