@@ -305,35 +305,25 @@ class SwimInputs:
 def swim_metrics(s: SwimInputs, frequency: float, mass: float, body_length: float,
                  imu_distance: float = DEFAULT_IMU_DISTANCE) -> dict:
     """The metrics of the module docstring over the whole periods of a window of samples
-    (keys as in summaries).  Needs at least two samples.  The reference, window by window
-    and period by period, of the vectorised passes (task/span_metrics.py, task/window_metrics.py)."""
+    (keys as in summaries).  Needs at least two samples.  The reference, window by window and
+    period by period, of the one-pass forms: task/span_metrics.py (to the bit, windows of
+    any length), task/window_metrics.py (to round-off, at most one period)."""
     period = 1.0 / frequency if frequency > 0 else float(s.t[-1] - s.t[0])
     w = Window.of(s.t, period)
-    per_period = (lateral_range_per_period(s.t, s.v, w),
-                  lateral_range_per_period(s.t, point_lateral_velocity(s.v, s.r, imu_distance), w),
-                  yaw_amplitude(s.t, s.psi, w), tail_excursion(s.t, s.tip_x, s.tip_y, s.x, s.y, s.psi, w))
-    return window_swim_metrics(s, w, frequency, mass, body_length, imu_distance, *per_period)
-
-
-def window_swim_metrics(s: SwimInputs, w: Window, frequency: float, mass: float, body_length: float,
-                        imu_distance: float, lateral: float, lateral_imu: float, yaw: float,
-                        excursion: float) -> dict:
-    """`swim_metrics` of the window `w` of `s`, given its per-period means (however they were
-    computed): `lateral_range_per_period` of v and of the IMU's point, `yaw_amplitude`,
-    `tail_excursion`."""
     inside = _inside(np.asarray(s.t, float), w.t0, w.t1)
     through_water = speed_through_water(s.t, s.x, s.y, s.current_x, s.current_y, w)
+    excursion = tail_excursion(s.t, s.tip_x, s.tip_y, s.x, s.y, s.psi, w)
     joint_power = mean_rate(s.t, s.work, w)
     positive = float(np.sum(mean_rate(s.t, s.positive_work, w)))
     m = {"mean_forward_speed": float(np.mean(np.asarray(s.u)[inside][1:] if np.sum(inside) > 1 else s.u)),
-         "lateral_velocity_range": lateral,
+         "lateral_velocity_range": lateral_range_per_period(s.t, s.v, w),
          "mean_ground_velocity": [float(np.mean(np.asarray(c)[inside][1:] if np.sum(inside) > 1 else c))
                                   for c in (s.vx, s.vy)],
          "net_speed": net_speed(s.t, s.x, s.y, w),
          "speed_through_water": through_water,
          "imu_distance": float(imu_distance),
-         "lateral_velocity_range_imu": lateral_imu,
-         "head_yaw_amplitude_deg": float(np.degrees(yaw)),
+         "lateral_velocity_range_imu": lateral_range_per_period(s.t, point_lateral_velocity(s.v, s.r, imu_distance), w),
+         "head_yaw_amplitude_deg": float(np.degrees(yaw_amplitude(s.t, s.psi, w))),
          "tail_excursion": excursion,
          "tail_excursion_body_lengths": excursion / body_length,
          "strouhal_number": strouhal_number(excursion, frequency, through_water),

@@ -6,15 +6,17 @@ metrics_of_windows) and the trace's periods that are not a whole number of steps
 
 A window is a span of samples first..last (both included, first at the window's start) of
 one `SwimInputs` (`spans_metrics`; `concatenated` joins the windows of separate records
-into one).  What `swim_metrics` computes period by period (`lateral_range_per_period` of v
-and of the IMU's point, `yaw_amplitude`, `tail_excursion`: some twenty numpy calls per
-period) is computed here for all the periods of all the windows at once: the same
-floating-point operations in the same order on the same numbers, elementwise (np.interp's
-formula, the chord, max - min over each period's samples), so that the figures are equal
-to the bit; each window's mean over its periods and its whole-window figures
-(`window_swim_metrics`) are the very calls `swim_metrics` makes.  A window that
-`swim_metrics` cannot measure as such (fewer than two samples, no time, a period without
-a sample) is left to `swim_metrics` itself.
+into one).  Everything `swim_metrics` computes window by window and period by period
+(`lateral_range_per_period` of v and of the IMU's point, `yaw_amplitude`, `tail_excursion`:
+some twenty numpy calls per period; the rates, speeds and means of the window: some fifty
+per window) is computed here for all the periods of all the windows at once, with the same
+floating-point operations in the same order on the same numbers: np.interp's and `_at`'s
+interpolation formulas elementwise, max - min over each period's samples, the means as the
+same sums (a row's sum of a 2-d array is its 1-d sum: tests/test_span_metrics.py checks
+every figure with ==).  Left window by window: the water's displacement where there is a
+current (`water_displacement`), the means of u, vx, vy and the highest thermal load (one
+call each).  A window that `swim_metrics` cannot measure as such (fewer than two samples,
+no time, a period without a sample) is left to `swim_metrics` itself.
 """
 from __future__ import annotations
 
@@ -22,8 +24,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .metrics import (DEFAULT_IMU_DISTANCE, SwimInputs, Window, _inside, point_lateral_velocity, swim_metrics,
-                      window_swim_metrics)
+from .metrics import (DEFAULT_IMU_DISTANCE, SwimInputs, Window, cost_of_transport, point_lateral_velocity,
+                      strouhal_number, swim_metrics, water_displacement)
 
 
 def concatenated(windows: Sequence[SwimInputs]) -> tuple[SwimInputs, np.ndarray, np.ndarray]:
@@ -116,6 +118,83 @@ def _per_period(s: SwimInputs, windows: list[tuple[int, int, Window]], imu_dista
     return [tuple((ptp[:, e0 - c:e0].sum(axis=1) / c).tolist()) for e0, c in zip(np.cumsum(counts), counts)]
 
 
+def _whole_windows(s: SwimInputs, windows: list[tuple[int, int, Window, float]], per_period: list[tuple],
+                   mass: float, body_length: float, imu_distance: float) -> list[dict]:
+    """`window_swim_metrics` of each window (first, last, Window, frequency), all at once:
+    its formulas elementwise (np.interp's and `_at`'s interpolation at t1, a sample's own
+    value at t0), its sums and means as the same reductions of the same numbers."""
+    t = np.asarray(s.t, float)
+    first = np.array([f for f, *_ in windows], np.int64)
+    last = np.array([l for _, l, *_ in windows], np.int64)
+    t0, t1 = np.array([w.t0 for _, _, w, _ in windows]), np.array([w.t1 for _, _, w, _ in windows])
+    frequency = np.array([fr for *_, fr in windows])
+    duration = t1 - t0
+    h = 1e-9 * np.maximum(1.0, np.abs(t1))  # _inside
+    found = [(np.searchsorted(t[f:l + 1], [t0[k] - h[k], t1[k]], "left") + f,
+              np.searchsorted(t[f:l + 1], [t1[k] + h[k], t1[k]], "right") - 1 + f)
+             for k, (f, l, _, _) in enumerate(windows)]
+    in_first = np.array([a[0] for a, _ in found], np.int64)
+    i1 = np.array([a[1] for a, _ in found], np.int64)  # searchsorted(t, t1) of `_at`
+    in_last = np.array([b[0] for _, b in found], np.int64)
+    j = np.minimum(np.maximum(np.array([b[1] for _, b in found], np.int64), first), last - 1)
+    cases = (t1 == t[j], t1 >= t[last], t1 < t[first])
+
+    def interp(v) -> np.ndarray:  # np.interp(t1, t, v) of each window
+        v = np.asarray(v, float)
+        return _interpolated(t1, t[j], t[j + 1], v[j], v[j + 1], v[first], v[last], *cases)
+
+    exact = (i1 <= last) & (t[np.minimum(i1, last)] == t1)
+    i = np.minimum(i1, last)
+    w = ((t1 - t[i - 1]) / (t[i] - t[i - 1]))[:, None]
+
+    def rate(c) -> list:  # mean_rate of a running integral (n, k): `_at` at t1, the first sample at t0
+        c = np.asarray(c, float)
+        at1 = np.where(exact[:, None], c[i], np.where((i1 > last)[:, None], c[last], (1.0 - w) * c[i - 1] + w * c[i]))
+        return ((at1 - c[first]) / duration[:, None]).tolist()
+
+    x, y = np.asarray(s.x, float), np.asarray(s.y, float)
+    dx, dy = interp(x) - x[first], interp(y) - y[first]  # net_displacement
+    net = np.hypot(dx, dy) / duration
+    through = net.copy()
+    cx, cy = np.asarray(s.current_x, float), np.asarray(s.current_y, float)
+    for k, (f, l, win, _) in enumerate(windows):  # speed_through_water: the water's own displacement off
+        if np.any(cx[f:l + 1]) or np.any(cy[f:l + 1]):
+            water = water_displacement(t[f:l + 1], cx[f:l + 1], cy[f:l + 1], win)
+            through[k] = np.hypot(dx[k] - water[0], dy[k] - water[1]) / duration[k]
+    joint = rate(s.work)
+    positive = np.sum(rate(s.positive_work), axis=1)
+    dissipated = (interp(s.hydro_work) - np.asarray(s.hydro_work, float)[first]) / duration
+    signals = np.stack([np.asarray(c, float) for c in (s.u, s.vx, s.vy)])
+    electrical = None if s.electrical_energy is None else rate(s.electrical_energy)
+    saturation = None if s.saturated_time is None else rate(s.saturated_time)
+    out = []
+    for k, (lateral, lateral_imu, yaw, excursion) in enumerate(per_period):
+        a, b = (in_first[k] + 1, in_last[k] + 1) if in_last[k] > in_first[k] else (first[k], last[k] + 1)
+        u, vx, vy = (signals[:, a:b].sum(axis=1) / (b - a)).tolist()  # np.mean's sum and division
+        speed, fr = float(through[k]), float(frequency[k])
+        m = {"mean_forward_speed": u, "lateral_velocity_range": lateral, "mean_ground_velocity": [vx, vy],
+             "net_speed": float(net[k]), "speed_through_water": speed, "imu_distance": float(imu_distance),
+             "lateral_velocity_range_imu": lateral_imu, "head_yaw_amplitude_deg": float(np.degrees(yaw)),
+             "tail_excursion": excursion, "tail_excursion_body_lengths": excursion / body_length,
+             "strouhal_number": strouhal_number(excursion, fr, speed),
+             "mean_power": float(np.sum(joint[k])), "mean_joint_power": joint[k],
+             "mean_positive_power": float(positive[k]), "mean_dissipated_power": float(dissipated[k]),
+             "cost_of_transport_mechanical": cost_of_transport(float(positive[k]), mass, speed),
+             "periods_measured": windows[k][2].periods}
+        m["cost_of_transport"], m["cost_of_transport_basis"] = m["cost_of_transport_mechanical"], "positive_mechanical"
+        if electrical is not None:
+            m["mean_electrical_power"] = float(np.sum(electrical[k]))
+            m["mean_joint_electrical_power"] = electrical[k]
+            m["cost_of_transport_electrical"] = cost_of_transport(m["mean_electrical_power"], mass, speed)
+            m["cost_of_transport"], m["cost_of_transport_basis"] = m["cost_of_transport_electrical"], "electrical"
+        if saturation is not None:
+            m["saturation_fraction"] = saturation[k]
+        if s.thermal_load is not None:
+            m["max_thermal_load"] = np.max(np.asarray(s.thermal_load)[in_first[k]:in_last[k] + 1], axis=0).tolist()
+        out.append(m)
+    return out
+
+
 class _Unmeasurable(Exception):
     """A window `swim_metrics` is to measure itself."""
 
@@ -139,11 +218,14 @@ def spans_metrics(s: SwimInputs, first: Sequence[int], last: Sequence[int], freq
             per_period = _per_period(s, [(f, l, w) for _, f, l, w, _ in todo], imu_distance) if todo else []
     except _Unmeasurable:
         per_period = [None] * len(todo)
-    for (i, _f, _l, w, fr), pp in zip(todo, per_period):
-        if pp is None:
-            out[i] = swim_metrics(views[i], fr, mass, body_length, imu_distance)
-        else:
-            out[i] = window_swim_metrics(views[i], w, fr, mass, body_length, imu_distance, *pp)
+    if todo and per_period[0] is not None:
+        with np.errstate(all="ignore"):
+            whole = _whole_windows(s, [(f, l, w, fr) for _, f, l, w, fr in todo], per_period, mass, body_length,
+                                   imu_distance)
+    else:
+        whole = [swim_metrics(views[i], fr, mass, body_length, imu_distance) for i, _, _, _, fr in todo]
+    for (i, *_), m in zip(todo, whole):
+        out[i] = m
     return out
 
 
