@@ -22,6 +22,7 @@
 
 #include "fmi2Functions.h"
 #include "robofish_fw.h"
+#include "rf_estimator.h"
 
 #ifndef RF_FMU_GUID
 #error "compile with -DRF_FMU_GUID=\"{...}\" (robofish export-firmware --fmu does)"
@@ -30,9 +31,13 @@
 /* Value references (the exporter's modelDescription.xml lists the same). */
 enum {
     VR_U = 0, VR_V = 1, VR_THETA = 2, VR_DTHETA = 6, VR_DDTHETA = 10, VR_REWARD = 14, VR_MEAN_U = 15,
-    VR_V_RANGE = 16, VR_AMPLITUDE = 17, VR_LAG = 21, VR_LOSS = 24, VR_CPG_START = 25, N_REAL = 32
+    VR_V_RANGE = 16, VR_AMPLITUDE = 17, VR_LAG = 21, VR_LOSS = 24, VR_CPG_START = 25, VR_CPG_END = 32,
+    VR_ACC_X = 32, VR_ACC_Y = 33, VR_GYRO_Z = 34,                  /* inputs of the IMU mode */
+    VR_IMU_DT = 35, VR_MOUNT_X = 36, VR_MOUNT_Y = 37, VR_GYRO_LAG = 38, VR_CALIBRATION = 39,  /* its parameters */
+    VR_U_ESTIMATE = 40, VR_V_ESTIMATE = 41, N_REAL = 42
 };
-enum { VR_DECISIONS = 0, VR_ACTION = 1, VR_UPDATES = 2, VR_REVERTED = 3, VR_INPUT_TIMING = 4, N_INTEGER = 5 };
+enum { VR_DECISIONS = 0, VR_ACTION = 1, VR_UPDATES = 2, VR_REVERTED = 3, VR_INPUT_TIMING = 4, VR_SIGNALS = 5,
+       VR_ONLINE = 6, N_INTEGER = 7 };
 
 /* counters that a run increments (steps, periods, decisions, online updates, the best
  * record's decisions): a state holding one beyond this is refused, and fmi2DoStep refuses
@@ -56,6 +61,16 @@ typedef struct {
     int32_t last_action;          /* its action, RF_ACTION_REVERT for a revert, -2 before any */
     int32_t input_timing;         /* parameter: 0 the inputs at doStep(t, h) are the pike's at t (the
                                      controller steps before the pike), 1 at t + h (after it) */
+    /* the IMU mode (docs/firmware.md, "Speeds from the IMU") */
+    int32_t signals;              /* parameter: 0 the inputs u, v; 1 the IMU's acc_x, acc_y, gyro_z and the estimator */
+    int32_t online;               /* parameter: 1 learn online, 0 frozen (default: the export's RF_ONLINE_LEARNING) */
+    double acc_x, acc_y, gyro_z;  /* inputs: the IMU's means over the step (m/s^2, rad/s) */
+    double imu_dt, mount_x, mount_y, gyro_lag, calibration_time;  /* parameters */
+    int32_t calibration_steps;    /* steps at rest for the bias calibration (set at the first doStep) */
+    int32_t imu_block;            /* IMU samples per step (set at the first doStep) */
+    int32_t swimming;             /* 0 while at rest for the calibration */
+    int32_t prev_rest;            /* the previous step's ticks were at rest: its samples calibrate */
+    RfEstimator est;
 } SimState;
 
 typedef struct {
@@ -112,7 +127,21 @@ static void refresh_outputs(SimState *s) {
  * an N-CPG started at the scenario's [cpg]). */
 static int start_controller(SimState *s) {
     const float *a = s->cpg_start, *p = s->cpg_start + RF_JOINTS;
+    s->swimming = !(s->signals == 1 && s->calibration_time > 0.0);
+    if (s->signals == 1 && rf_est_init(&s->est, (float)s->imu_dt, (float)s->mount_x, (float)s->mount_y,
+                                       (float)s->gyro_lag) != RF_EST_OK) return 0;
+    if (s->signals == 1 && s->swimming && rf_est_start(&s->est) != RF_EST_OK) return 0;
+    if (!s->swimming) {  /* at rest, the tail straight, until the calibration is over (fmi2DoStep) */
+        if (rf_init_at_rest(&s->c, NULL, NULL) != RF_OK) return 0;
+        s->c.online_learning = s->online;
+        for (int i = 0; i < RF_JOINTS; i++) s->theta[i] = s->c.theta[i], s->dtheta[i] = 0.0f;
+        refresh_outputs(s);
+        for (int i = 0; i < RF_JOINTS; i++) s->last.amplitudes_deg[i] = s->c.amplitudes_deg[i];
+        for (int i = 0; i < RF_LAGS; i++) s->last.lags_deg[i] = s->c.lags_deg[i];
+        return 1;
+    }
     if (rf_init(&s->c, a, p) != RF_OK) return 0;
+    s->c.online_learning = s->online;
     int same = 1;
     for (int i = 0; i < RF_JOINTS; i++) same &= a[i] == rf_start_amplitudes_deg[i];
     for (int i = 0; i < RF_LAGS; i++) same &= p[i] == rf_start_lags_deg[i];
@@ -135,6 +164,12 @@ static int reset_state(SimState *s) {
     for (int i = 0; i < RF_JOINTS; i++) s->cpg_start[i] = rf_start_amplitudes_deg[i];
     for (int i = 0; i < RF_LAGS; i++) s->cpg_start[RF_JOINTS + i] = rf_start_lags_deg[i];
     s->last_action = -2;
+    s->online = RF_ONLINE_LEARNING ? 1 : 0;
+    s->imu_dt = 0.001;
+    s->mount_x = 0.03;
+    s->gyro_lag = 0.00038811;  /* the BMI088 of Imu.fmu: its gyro filter (116 Hz) lags its accelerometer's (145 Hz) */
+    s->calibration_time = 5.0;
+    s->swimming = 1;
     return start_controller(s);
 }
 
@@ -252,6 +287,20 @@ static double real_value(const SimState *s, fmi2ValueReference vr) {
     case VR_MEAN_U: return s->mean_u_last;
     case VR_V_RANGE: return s->v_range_last;
     case VR_LOSS: return (double)s->last.loss;
+    case VR_ACC_X: return s->acc_x;
+    case VR_ACC_Y: return s->acc_y;
+    case VR_GYRO_Z: return s->gyro_z;
+    case VR_IMU_DT: return s->imu_dt;
+    case VR_MOUNT_X: return s->mount_x;
+    case VR_MOUNT_Y: return s->mount_y;
+    case VR_GYRO_LAG: return s->gyro_lag;
+    case VR_CALIBRATION: return s->calibration_time;
+    case VR_U_ESTIMATE:
+    case VR_V_ESTIMATE: {
+        float u = 0.0f, v = 0.0f;
+        if (s->signals == 1) rf_est_velocity(&s->est, &u, &v);
+        return (double)(vr == VR_U_ESTIMATE ? u : v);
+    }
     default: break;
     }
     if (vr >= VR_THETA && vr < VR_THETA + 4) return (double)s->theta[vr - VR_THETA];
@@ -282,7 +331,7 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
         const SimState *s = &in->s;
         value[i] = vr[i] == VR_DECISIONS ? s->decisions : vr[i] == VR_ACTION ? s->last_action
                  : vr[i] == VR_UPDATES ? s->c.learner.updates : vr[i] == VR_REVERTED ? s->last.reverted
-                 : s->input_timing;
+                 : vr[i] == VR_SIGNALS ? s->signals : vr[i] == VR_ONLINE ? s->online : s->input_timing;
     }
     return fmi2OK;
 }
@@ -303,25 +352,59 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     return n == 0 ? fmi2OK : fail(in, "fmi2GetString: the FMU has no String variables");
 }
 
+/* NULL if `value` is one the IMU parameter `vr` takes, else the message. */
+static const char *imu_parameter_problem(fmi2ValueReference vr, double value) {
+    switch (vr) {
+    case VR_IMU_DT: return value >= 1e-5 && value <= 0.1 ? NULL : "fmi2SetReal: imu_dt must be in [1e-5, 0.1] s";
+    case VR_MOUNT_X:
+    case VR_MOUNT_Y: return fabs(value) <= 1.0 ? NULL : "fmi2SetReal: imu_mount_x and imu_mount_y must be within +-1 m";
+    case VR_GYRO_LAG: return fabs(value) <= 0.1 ? NULL : "fmi2SetReal: imu_gyro_lag must be within +-0.1 s";
+    default: return value >= 0.0 && value <= 3600.0 ? NULL : "fmi2SetReal: calibration_time must be in [0, 3600] s";
+    }
+}
+
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real value[]) {
     Instance *in = check(c, RUNNING, "fmi2SetReal");
     if (in == NULL) return fmi2Error;
     if (n > 0 && (vr == NULL || value == NULL)) return fail(in, "fmi2SetReal: NULL array");
     for (size_t i = 0; i < n; i++) {
-        if (vr[i] >= VR_CPG_START && vr[i] < N_REAL) {
+        if (vr[i] >= VR_CPG_START && vr[i] < VR_CPG_END) {
             if (in->phase == PHASE_STEP) return fail(in, "fmi2SetReal: the cpg_* parameters are set before initialisation");
             if (!(value[i] >= 0.0 && value[i] <= (double)RF_MAX_DEG))
                 return fail(in, "fmi2SetReal: cpg_amplitude_deg and cpg_phase_lag_deg must be in [0, 60] deg");
             continue;
         }
-        if (vr[i] != VR_U && vr[i] != VR_V) return fail(in, "fmi2SetReal: only the inputs u, v and the cpg_* parameters can be set");
+        if (vr[i] >= VR_IMU_DT && vr[i] <= VR_CALIBRATION) {
+            if (in->phase == PHASE_STEP) return fail(in, "fmi2SetReal: the IMU parameters are set before initialisation");
+            const char *why = imu_parameter_problem(vr[i], value[i]);
+            if (why != NULL) return fail(in, why);
+            continue;
+        }
+        if (vr[i] == VR_ACC_X || vr[i] == VR_ACC_Y || vr[i] == VR_GYRO_Z) {
+            const double lim = vr[i] == VR_GYRO_Z ? (double)RF_EST_MAX_RATE : (double)RF_EST_MAX_ACC;
+            if (!(fabs(value[i]) <= lim))
+                return fail(in, "fmi2SetReal: acc_x and acc_y must be finite and within +-240 m/s^2, gyro_z within "
+                                "+-35 rad/s (RF_EST_MAX_ACC, RF_EST_MAX_RATE)");
+            continue;
+        }
+        if (vr[i] != VR_U && vr[i] != VR_V)
+            return fail(in, "fmi2SetReal: only the inputs u, v, acc_x, acc_y, gyro_z and the parameters can be set");
         if (!isfinite(value[i]) || fabs(value[i]) > (double)RF_MAX_SPEED_M_S)
             return fail(in, "fmi2SetReal: u and v must be finite and within +-RF_MAX_SPEED_M_S (10 m/s)");
     }
     for (size_t i = 0; i < n; i++) {
-        if (vr[i] >= VR_CPG_START) in->s.cpg_start[vr[i] - VR_CPG_START] = (float)value[i];
-        else if (vr[i] == VR_U) in->s.u = value[i];
-        else in->s.v = value[i];
+        SimState *s = &in->s;
+        if (vr[i] >= VR_CPG_START && vr[i] < VR_CPG_END) s->cpg_start[vr[i] - VR_CPG_START] = (float)value[i];
+        else if (vr[i] == VR_U) s->u = value[i];
+        else if (vr[i] == VR_V) s->v = value[i];
+        else if (vr[i] == VR_ACC_X) s->acc_x = value[i];
+        else if (vr[i] == VR_ACC_Y) s->acc_y = value[i];
+        else if (vr[i] == VR_GYRO_Z) s->gyro_z = value[i];
+        else if (vr[i] == VR_IMU_DT) s->imu_dt = value[i];
+        else if (vr[i] == VR_MOUNT_X) s->mount_x = value[i];
+        else if (vr[i] == VR_MOUNT_Y) s->mount_y = value[i];
+        else if (vr[i] == VR_GYRO_LAG) s->gyro_lag = value[i];
+        else s->calibration_time = value[i];
     }
     return fmi2OK;
 }
@@ -331,10 +414,16 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     if (in == NULL) return fmi2Error;
     if (n > 0 && (vr == NULL || value == NULL)) return fail(in, "fmi2SetInteger: NULL array");
     for (size_t i = 0; i < n; i++) {
-        if (vr[i] != VR_INPUT_TIMING) return fail(in, "fmi2SetInteger: only input_timing can be set");
-        if (value[i] != 0 && value[i] != 1) return fail(in, "fmi2SetInteger: input_timing must be 0 or 1");
+        if (vr[i] != VR_INPUT_TIMING && vr[i] != VR_SIGNALS && vr[i] != VR_ONLINE)
+            return fail(in, "fmi2SetInteger: only input_timing, signals and online_learning can be set");
+        if (value[i] != 0 && value[i] != 1)
+            return fail(in, "fmi2SetInteger: input_timing, signals and online_learning must be 0 or 1");
     }
-    for (size_t i = 0; i < n; i++) in->s.input_timing = value[i];
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] == VR_INPUT_TIMING) in->s.input_timing = value[i];
+        else if (vr[i] == VR_SIGNALS) in->s.signals = value[i];
+        else in->s.online = value[i];
+    }
     return fmi2OK;
 }
 
@@ -359,6 +448,12 @@ static fmi2Status end_period(Instance *in) {
     SimState *s = &in->s;
     s->periods++;
     float mean_u = (float)(s->sum_u / (double)s->samples), v_range = (float)(s->v_max - s->v_min);
+    if (s->signals == 1) {  /* the estimator's, clipped into what rf_decide takes (a drifted estimate) */
+        if (rf_est_period(&s->est, &mean_u, &v_range) == RF_EST_BAD_ARGUMENT)
+            return fail(in, "fmi2DoStep: the estimator needs at least 2 steps per swimming period");
+        mean_u = fminf(fmaxf(mean_u, -RF_MAX_SPEED_M_S), RF_MAX_SPEED_M_S);
+        v_range = fminf(fmaxf(v_range, 0.0f), RF_MAX_SPEED_M_S);
+    }
     s->samples = 0;
     if (s->periods < RF_FIRST_DECISION || (s->periods - RF_FIRST_DECISION) % RF_EVERY) return fmi2OK;
     RfDecision d;
@@ -374,12 +469,21 @@ static fmi2Status end_period(Instance *in) {
 }
 
 /* One sample of the inputs into the period being measured. */
-static void add_sample(SimState *s) {
+static int add_sample(SimState *s) {
+    if (s->signals == 1) {  /* the IMU's means over the step: the calibration at rest, else the estimate */
+        RfEstStatus st = s->prev_rest ? rf_est_calibrate(&s->est, (float)s->acc_x, (float)s->acc_y, (float)s->gyro_z,
+                                                         s->imu_block)
+                                      : rf_est_update(&s->est, (float)s->acc_x, (float)s->acc_y, (float)s->gyro_z,
+                                                      s->imu_block);
+        if (st != RF_EST_OK) return 0;
+        if (s->prev_rest) return 1;
+    }
     if (s->samples == 0) s->sum_u = 0.0, s->v_min = s->v_max = s->v;
     s->sum_u += s->u;
     if (s->v < s->v_min) s->v_min = s->v;
     if (s->v > s->v_max) s->v_max = s->v;
     s->samples++;
+    return 1;
 }
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_prior) {
@@ -402,17 +506,35 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
         double f = (double)s->c.cpg_settings.frequency;
         double p = floor(1.0 / f / h + 0.5);
         s->period_steps = p < 1.0 ? 1 : p > 1e9 ? 1000000000 : (int32_t)p;
+        if (s->signals == 1) {
+            double b = floor(h / s->imu_dt + 0.5), cal = floor(s->calibration_time / h + 0.5);
+            if (b < 1.0 || b > 1e6 || fabs(b * s->imu_dt - h) > 1e-9 * h) {
+                *s = before;
+                return fail(in, "fmi2DoStep: in the IMU mode h must be a whole number of imu_dt");
+            }
+            s->imu_block = (int32_t)b;
+            s->calibration_steps = s->swimming ? 0 : cal < 1.0 ? 1 : cal > (double)COUNTER_MAX ? COUNTER_MAX : (int32_t)cal;
+            s->prev_rest = !s->swimming;  /* the outputs before the first step were at rest */
+        }
     }
     fmi2Status status = fmi2OK;
+    const int commanded_rest = s->prev_rest;  /* input_timing 1: this step's samples were commanded before it */
     if (s->input_timing == 0 && s->steps > 0) {  /* u, v: the pike at t, the end of the previous step */
-        add_sample(s);
-        if (s->samples >= s->period_steps) status = end_period(in);
+        if (!add_sample(s)) status = fail(in, "fmi2DoStep: the estimator refused the IMU's inputs");
+        else if (s->samples >= s->period_steps) status = end_period(in);
     } else if (s->input_timing == 1 && s->samples >= s->period_steps) {  /* completed in the previous step */
         status = end_period(in);
     }
     if (status == fmi2Error) {
         *s = before;
         return status;
+    }
+    if (!s->swimming && s->steps >= s->calibration_steps) {  /* calibrated: let go and swim */
+        if (rf_est_start(&s->est) != RF_EST_OK || rf_cpg_swim(&s->c, 1) != RF_OK) {
+            *s = before;
+            return fail(in, "fmi2DoStep: the estimator or the N-CPG refused the start");
+        }
+        s->swimming = 1;
     }
     for (int32_t i = 0; i < s->ticks_per_step; i++) {
         float dth[RF_JOINTS];
@@ -424,7 +546,17 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
         for (int j = 0; j < RF_JOINTS; j++) s->dtheta[j] = dth[j];
     }
     refresh_outputs(s);
-    if (s->input_timing == 1) add_sample(s);  /* u, v: the pike at t + h; the period's decision in the next step */
+    s->prev_rest = s->signals == 1 && !s->swimming;
+    if (s->input_timing == 1) {  /* u, v: the pike at t + h; the period's decision in the next step */
+        const int rest_now = s->prev_rest;
+        s->prev_rest = commanded_rest;
+        const int ok = add_sample(s);
+        s->prev_rest = rest_now;
+        if (!ok) {
+            *s = before;
+            return fail(in, "fmi2DoStep: the estimator refused the IMU's inputs");
+        }
+    }
     if (s->steps >= COUNTER_MAX || s->periods > COUNTER_MAX || s->decisions > COUNTER_MAX ||
         s->c.learner.updates > COUNTER_MAX || s->c.record.decisions > COUNTER_MAX) {
         *s = before;
@@ -523,6 +655,47 @@ static int in_space(const float *obs) {
     return 1;
 }
 
+/* NULL if the IMU mode's part of `s` is one the FMU can leave behind. */
+static const char *imu_state_problem(const SimState *s) {
+    if (s->signals != 0 && s->signals != 1) return "signals";
+    if (s->online != 0 && s->online != 1) return "online_learning";
+    if (!(fabs(s->acc_x) <= (double)RF_EST_MAX_ACC && fabs(s->acc_y) <= (double)RF_EST_MAX_ACC &&
+          fabs(s->gyro_z) <= (double)RF_EST_MAX_RATE)) return "IMU inputs";
+    const fmi2ValueReference vrs[] = {VR_IMU_DT, VR_MOUNT_X, VR_MOUNT_Y, VR_GYRO_LAG, VR_CALIBRATION};
+    const double vals[] = {s->imu_dt, s->mount_x, s->mount_y, s->gyro_lag, s->calibration_time};
+    for (int i = 0; i < 5; i++)
+        if (imu_parameter_problem(vrs[i], vals[i]) != NULL) return "IMU parameters";
+    if ((s->swimming != 0 && s->swimming != 1) || (s->prev_rest != 0 && s->prev_rest != 1) ||
+        (s->prev_rest && s->signals != 1) ||
+        (!s->swimming && s->signals != 1)) return "rest flags";
+    if (s->calibration_steps < 0 || s->calibration_steps > COUNTER_MAX || s->imu_block < 0 || s->imu_block > 1000000 ||
+        (s->step_size == 0.0 && (s->imu_block != 0 || s->calibration_steps != 0)) ||
+        (s->signals == 1 && s->step_size > 0.0 && s->imu_block < 1) ||
+        (!s->swimming && s->steps > s->calibration_steps)) return "IMU step counts";
+    if (!s->swimming && (s->samples != 0 || s->periods != 0)) return "period counters at rest";
+    static const RfEstimator unset;  /* const: the estimator before fmi2ExitInitializationMode set it up */
+    const RfEstimator *e = &s->est;
+    if (s->signals == 0 || memcmp(e, &unset, sizeof unset) == 0) return NULL;
+    if (!(e->dt > 0.0f && e->dt <= 1.0f) || !(fabsf(e->mount_x) <= 1.0f) || !(fabsf(e->mount_y) <= 1.0f) ||
+        !(fabsf(e->gyro_lag) <= 0.1f) || e->dt != (float)s->imu_dt || e->mount_x != (float)s->mount_x ||
+        e->mount_y != (float)s->mount_y || e->gyro_lag != (float)s->gyro_lag) return "estimator settings";
+    if ((e->started != 0 && e->started != 1) || e->started != s->swimming || e->cal_samples < 0 ||
+        e->blocks < 0 || e->blocks > COUNTER_MAX) return "estimator counters";
+    const float *f[] = {e->cal_sum, e->cal_comp, e->bias};
+    for (int k = 0; k < 3; k++)
+        for (int i = 0; i < 3; i++)
+            if (!(fabsf(f[k][i]) <= 1e12f)) return "estimator calibration";
+    for (int i = 0; i < 3; i++)
+        if (!(fabsf(e->bias[i]) <= (i == 2 ? RF_EST_MAX_RATE : RF_EST_MAX_ACC))) return "estimator biases";
+    const float g[] = {e->up, e->up_comp, e->vp, e->vp_comp, e->r, e->r_raw, e->sum_u, e->sum_u_comp, e->v_start};
+    for (int i = 0; i < 9; i++)
+        if (!(fabsf(g[i]) <= 1e9f)) return "estimator velocity";
+    const int32_t kept = e->blocks < RF_EST_MAX_BLOCKS ? e->blocks : RF_EST_MAX_BLOCKS;
+    for (int32_t i = 0; i < kept; i++)
+        if (!(fabsf(e->w[i]) <= 1e9f)) return "estimator period";
+    return NULL;
+}
+
 /* NULL if `s` is a state this FMU can leave behind, else what is wrong with it. */
 static const char *state_problem(const SimState *s) {
     const RfController *c = &s->c;
@@ -601,6 +774,8 @@ static const char *state_problem(const SimState *s) {
     if (!in_space(c->last_obs) && c->last_action >= 0) return "last observation";
     if (c->last_action < -1 || c->last_action >= RF_N_ACTIONS) return "last action of the learner";
     if (c->online_learning != 0 && c->online_learning != 1) return "online learning flag";
+    const char *imu = imu_state_problem(s);
+    if (imu != NULL) return imu;
     const RfDecision *d = &s->last;  /* q may hold a non-finite value: the FMU keeps it after a warning */
     if (!isfinite(d->reward) || !isfinite(d->loss) || !finite_all(d->observation, RF_OBS_DIM) ||
         !finite_all(d->amplitudes_deg, RF_JOINTS) || !finite_all(d->lags_deg, RF_LAGS) ||

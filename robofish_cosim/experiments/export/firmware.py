@@ -40,7 +40,8 @@ from ...task.paper import MAX_DEG, PAPER_AMPLITUDES_DEG, PAPER_PHASE_LAGS_DEG
 from ...scenario.schema import DEFAULT_EVERY, DEFAULT_FIRST_DECISION
 from .example import EXAMPLE_OUTPUTS, example_files
 
-COPIED = ("ncpg_core.h", "ncpg_core.c", "robofish_fw.h", "robofish_fw.c", "rf_link.h", "rf_link.c")
+COPIED = ("ncpg_core.h", "ncpg_core.c", "robofish_fw.h", "robofish_fw.c", "rf_link.h", "rf_link.c", "rf_estimator.h",
+          "rf_estimator.c")
 GENERATED = ("rf_agent.h", "rf_agent.c")
 FIRMWARE_OUTPUTS = COPIED + GENERATED + EXAMPLE_OUTPUTS
 FMU_OUTPUTS = ("Controller.fmu",)  # with fmu=True (experiments/export/fmu.py)
