@@ -1,7 +1,7 @@
 """The table of docs/adaptation.md, "On estimated signals": frozen and online firmware deciding
 on the true or the IMU-estimated signals (about 3 minutes on 2 cores).
 
-    .venv/bin/python -m studies.imu_adaptation [AGENTS_DIR] [--seeds 0 1] [--scenarios adapt_actuator_fault ...]
+    .venv/bin/python -m studies.imu_adaptation [AGENTS_DIR] [--seeds 0 1] [--scenarios adapt_actuator_fault ... calm]
 
 AGENTS_DIR/seed<S>/agent.pt (default agents/trained, which ships seeds 0 and 1).  Each cell
 is the mean true eq. 14 reward over the last 90 periods of the scenario, the firmware
@@ -18,11 +18,22 @@ from pathlib import Path
 
 import numpy as np
 
-from robofish_cosim.experiments.adaptation.imu_loop import build_library, run_loop
+from robofish_cosim.experiments.adaptation.imu_loop import run_loop
+from robofish_cosim.experiments.export.host_library import build_library
 from robofish_cosim.paths import SCENARIO_DIR
 
 ROOT = Path(__file__).resolve().parent.parent
 LAST = 90
+
+
+def scenario_file(name: str, work: Path) -> Path:
+    """scenarios/<name>.toml; "calm": adapt_actuator_fault's 330 s without its disturbance."""
+    if name != "calm":
+        return SCENARIO_DIR / f"{name}.toml"
+    text = (SCENARIO_DIR / "adapt_actuator_fault.toml").read_text()
+    p = work / "calm.toml"
+    p.write_text(text[:text.index("[controller]")].replace('name = "adapt_actuator_fault"', 'name = "calm"'))
+    return p
 
 
 def runs(agents: Path, seeds, scenarios, work: Path, duration: float | None = None) -> dict:
@@ -34,8 +45,8 @@ def runs(agents: Path, seeds, scenarios, work: Path, duration: float | None = No
             lib = build_library(agent, work / f"fw{seed}_{int(online)}", online, seed)
             for name in scenarios:
                 for signals in ("true", "imu"):
-                    out[name, seed, online, signals] = run_loop(SCENARIO_DIR / f"{name}.toml", agent, seed, online,
-                                                                signals, lib=lib, duration=duration)
+                    out[name, seed, online, signals] = run_loop(scenario_file(name, work), lib, signals,
+                                                                imu_seed=seed, duration=duration)
     return out
 
 
@@ -63,7 +74,8 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(prog="python -m studies.imu_adaptation", description=__doc__.split("\n\n")[0])
     ap.add_argument("agents", type=Path, nargs="?", default=ROOT / "agents" / "trained")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
-    ap.add_argument("--scenarios", nargs="+", default=["adapt_actuator_fault", "adapt_head_on_current"])
+    ap.add_argument("--scenarios", nargs="+", default=["adapt_actuator_fault", "adapt_head_on_current", "calm"],
+                    help='scenarios/<name>.toml, or "calm": the fault scenario without its fault')
     ap.add_argument("--duration", type=float, default=None, help="shorter runs (s; default: the scenarios')")
     a = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="imu_adapt_") as tmp:

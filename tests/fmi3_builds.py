@@ -9,7 +9,7 @@ import pytest
 import fmu_build
 from fmu_build.build import build_model, fmi_out
 
-MODELS = ("NCPG", "Pike", "Servo")
+MODELS = ("NCPG", "Pike", "Servo", "Imu")
 _BUILT: dict[str, dict[str, tuple[Path, Path]]] = {}
 
 

@@ -15,7 +15,7 @@ from robofish_cosim.paths import fmu_path
 
 ROOT = Path(__file__).resolve().parent.parent
 C_DIR = ROOT / "tests" / "c"
-MODELS = ("NCPG", "Pike", "Servo")
+MODELS = ("NCPG", "Pike", "Servo", "Imu")
 SANITIZERS = ["-fsanitize=address,undefined,float-cast-overflow", "-fno-sanitize-recover=all"]
 ENV = {"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0:halt_on_error=1",
        "UBSAN_OPTIONS": "print_stacktrace=1:halt_on_error=1"}

@@ -171,7 +171,7 @@ def offsets(controller_fmu, tmp_path_factory) -> dict[str, int]:
     (d / "off.c").write_text(OFFSETS)
     subprocess.run(["gcc", "-std=c99", "-DNCPG_FLOAT=1", '-DRF_FMU_GUID="x"', f"-I{ROOT / 'firmware' / 'fmu'}",
                     f"-I{fmi_headers()}", f"-I{fw}", str(d / "off.c"), *(str(fw / n) for n in
-                    ("robofish_fw.c", "ncpg_core.c", "rf_agent.c")), "-lm", "-o", str(d / "off")], check=True)
+                    ("robofish_fw.c", "ncpg_core.c", "rf_agent.c", "rf_estimator.c")), "-lm", "-o", str(d / "off")], check=True)
     v = [int(x) for x in subprocess.run([str(d / "off")], capture_output=True, text=True, check=True).stdout.split()]
     return dict(zip(("count", "params", "b", "db", "steps", "periods", "size"), v))
 

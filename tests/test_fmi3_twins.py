@@ -1,4 +1,4 @@
-"""The FMI 3.0 twins of NCPG, Pike and Servo (fmu_src/common/fmi3_wrapper.c) against their
+"""The FMI 3.0 twins of NCPG, Pike, Servo and Imu (fmu_src/common/fmi3_wrapper.c) against their
 FMI 2.0 builds from the same sources: bit for bit the same at every step with the same
 inputs, fmpy's FMI 3.0 validation, fmpy.simulate_fmu, the description's arrays, and the
 wrapper's refusals of wrong calls and hostile FMU states (through fmpy here; through a C
@@ -47,6 +47,9 @@ def inputs(model: str, t: float) -> dict[str, float]:
             u[f"amplitude[{i}]"] = 0.2 + 0.05 * i
     if model == "NCPG":
         u["frequency"] = 1.0 if t < 1.0 else 1.6
+    if model == "Imu":   # the head of a swimming pike: forward speed, sway and yaw
+        u["u"], u["v"], u["r"] = 0.3 + 0.02 * math.sin(2 * math.pi * t), 0.1 * math.sin(2 * math.pi * t), \
+            1.5 * math.cos(2 * math.pi * t)
     return u
 
 
@@ -207,7 +210,10 @@ def test_fmpy_simulates_the_fmi3_twin(model, fmi_builds):
     for n in common:
         a = r3[n]
         b = np.stack([r2[f"{n}[{i + 1}]"] for i in range(a.shape[1])], axis=1) if a.ndim == 2 else r2[n]
-        assert np.array_equal(a.view(np.uint64), np.ascontiguousarray(b).view(np.uint64)), n
+        if a.dtype.kind == "f":
+            assert np.array_equal(a.view(np.uint64), np.ascontiguousarray(b).view(np.uint64)), n
+        else:   # Integer outputs (Imu's samples)
+            assert np.array_equal(a, b), n
 
 
 def _started(fmu3, tmp_path) -> Twin:

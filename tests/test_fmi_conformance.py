@@ -28,7 +28,7 @@ from robofish_cosim.cosim.fmu import FMU
 from robofish_cosim.cosim.fmu_errors import FMUError
 from robofish_cosim.paths import fmu_path
 
-MODELS = ("NCPG", "Pike", "Servo")
+MODELS = ("NCPG", "Pike", "Servo", "Imu")
 fmi2OK, fmi2Warning, fmi2Discard, fmi2Error = 0, 1, 2, 3
 
 

@@ -21,7 +21,7 @@ from robofish_cosim.paths import fmu_path
 from robofish_cosim.cosim.fish import PikeSystem
 from robofish_cosim.task.command import CPGCommand
 
-MODELS = ("NCPG", "Pike", "Servo")
+MODELS = ("NCPG", "Pike", "Servo", "Imu")
 HEADER = 64                      # the serialized state's text header (magic, size, GUID)
 MAX_INTERNAL_STEPS = 100_000     # per fmi2DoStep call (doc.md, "FMU states, steps and warnings")
 fmi2LastSuccessfulTime = 2

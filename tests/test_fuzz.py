@@ -1,4 +1,4 @@
-"""Random FMI call sequences (tests/c/fuzz.c) against the sanitizer builds of the three FMUs
+"""Random FMI call sequences (tests/c/fuzz.c) against the sanitizer builds of the four FMUs
 in one process: seeded, reproducible, bounded work per sequence.  A failure prints the
 sequence's calls and the command that replays it."""
 from __future__ import annotations
@@ -17,7 +17,7 @@ SEQUENCES = 3000
 def fuzz(tmp_path_factory):
     d = tmp_path_factory.mktemp("fuzz")
     exe, bins = build_driver("fuzz", d), sanitizer_binaries(d)
-    libs = [str(p) for m in ("NCPG", "Pike", "Servo") for p in (bins[m].lib, bins[m].meta)]
+    libs = [str(p) for m in ("NCPG", "Pike", "Servo", "Imu") for p in (bins[m].lib, bins[m].meta)]
     return lambda *args, **env: run_driver(exe, libs + [str(a) for a in args], timeout=600, **env)
 
 

@@ -40,6 +40,8 @@ typedef char imu_state_check[sizeof(ModelState) == 3 * 8 + NA * 2 * 8 + NA * 8 +
 #define INPUT_LIMIT_FS 100.0
 /* A filter state beyond this many full-scale ranges is not one the model makes. */
 #define STATE_LIMIT_FS 1000.0
+/* The most samples an instance takes (the declared maximum of `samples`): 23 days at 1 kHz. */
+#define SAMPLES_MAX UINT64_C(2000000000)
 /* Box-Muller's largest deviate: sqrt(-2 ln 2^-53) = 8.57. */
 #define NORMAL_MAX 8.6
 
@@ -238,10 +240,10 @@ fmi2Status model_initialize(ModelInstance *comp, ModelData *d) {
 fmi2Status model_do_step(ModelInstance *comp, ModelData *d, double t, uint64_t n, double dt, double dt_last) {
     ModelState *s = &d->s;
     const double h = step_length(n, dt, dt_last);
-    if ((uint64_t)I(d, samples) + n > (uint64_t)INT32_MAX) {
-        fmu_log(comp, fmi2Error, "logStatusError", "at t = %g s: the sample counter would pass 2^31 - 1 "
+    if ((uint64_t)I(d, samples) + n > SAMPLES_MAX) {
+        fmu_log(comp, fmi2Error, "logStatusError", "at t = %g s: the sample counter would pass 2e9 "
                 "(%lld samples at dt = %g s: %g days); start a new instance", t, (long long)I(d, samples) + (long long)n,
-                dt, (double)INT32_MAX * dt / 86400.0);
+                dt, (double)SAMPLES_MAX * dt / 86400.0);
         return fmi2Error;
     }
     const Sensor c = sensor_of(d);

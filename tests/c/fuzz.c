@@ -16,8 +16,8 @@
 #include "harness.h"
 
 #define MAX_CALLS 64
-#define N_MODELS 3
-#define N_INST (2 * N_MODELS)   /* instances 0, 1: NCPG; 2, 3: Pike; 4, 5: Servo */
+#define N_MODELS 4
+#define N_INST (2 * N_MODELS)   /* instances 0, 1: NCPG; 2, 3: Pike; 4, 5: Servo; 6, 7: Imu */
 #define N_STATES 6
 #define N_BUFS 4
 #define MAX_INTERNAL_STEPS 100000.0   /* per fmi2DoStep (doc.md) */
@@ -715,12 +715,12 @@ static void run_sequence(uint64_t seed, long k) {
 int main(int argc, char **argv) {
     const int na = 2 * N_MODELS;   /* library and metadata of each model */
     if (argc != na + 3 && argc != na + 4) {
-        fprintf(stderr, "usage: %s NCPG_LIB NCPG_META PIKE_LIB PIKE_META SERVO_LIB SERVO_META SEED N_SEQUENCES "
+        fprintf(stderr, "usage: %s NCPG_LIB NCPG_META PIKE_LIB PIKE_META SERVO_LIB SERVO_META IMU_LIB IMU_META SEED N_SEQUENCES "
                 "[ONLY_K]\n", argv[0]);
         return 2;
     }
     for (int a = 0; a <= na + 1; a++) g_argv[a] = argv[a];
-    static const char *const labels[N_MODELS] = {"NCPG", "Pike", "Servo"};
+    static const char *const labels[N_MODELS] = {"NCPG", "Pike", "Servo", "Imu"};
     for (int m = 0; m < N_MODELS; m++)
         if (!h_load(&fmu[m], labels[m], argv[1 + 2 * m], argv[2 + 2 * m])) return 2;
     g_seed = strtoull(argv[na + 1], NULL, 10);

@@ -3,7 +3,8 @@ and the firmware's estimator (firmware/rf_estimator.c) feeding rf_decide (docs/a
 "On estimated signals"; docs/firmware.md, "Speeds from the IMU").
 
 The firmware (robofish_fw.c, the agent's generated rf_agent.c, frozen or learning, and
-rf_estimator.c) is compiled for the host and driven through ctypes in the rhythm of
+rf_estimator.c), compiled for the host by experiments/export/host_library.py, is driven
+through ctypes in the rhythm of
 `robofish adapt` (first decision after 10 periods, then every 3), commanding the
 co-simulation's N-CPG, so that a scenario's disturbances (an actuator fault scales the
 N-CPG's amplitudes) act as in `robofish compare`.  Imu.fmu is stepped with the pike's u, v,
@@ -16,7 +17,6 @@ on the true signals (PeriodLog); with `signals = "imu"` the decisions see the es
 from __future__ import annotations
 
 import ctypes
-import subprocess
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,9 +26,6 @@ import numpy as np
 from ...errors import InputError
 
 F, I32 = ctypes.c_float, ctypes.c_int32
-FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-Wconversion", "-DNCPG_FLOAT=1",
-         "-fPIC", "-shared"]
-SOURCES = ("robofish_fw.c", "ncpg_core.c", "rf_agent.c", "rf_estimator.c")
 FIRST_DECISION, EVERY = 10, 3   # AgentController's rhythm (RF_FIRST_DECISION, RF_EVERY)
 CALIBRATION_S = 5.0              # the IMU at rest before the swim
 SIGNALS = ("true", "imu")
@@ -39,25 +36,6 @@ class Decision(ctypes.Structure):
     _fields_ = [("reward", F), ("terminated", I32), ("observation", F * 8), ("q", F * 15),
                 ("greedy_action", I32), ("reverted", I32), ("constraint_violated", I32),
                 ("amplitudes_deg", F * 4), ("lags_deg", F * 3), ("loss", F), ("learned", I32), ("updates", I32)]
-
-
-def build_library(agent: Path, out_dir: Path, online: bool, seed: int) -> Path:
-    """The firmware of `agent` (online learning on or off, minibatch seed `seed`, started
-    at its best_params.json) with the estimator, compiled into out_dir/firmware.so."""
-    from ..export.firmware import COPIED, agent_sources, sources, start_parameters
-    ncpg_dir, fw_dir = sources()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    texts = {n: ((ncpg_dir if n.startswith("ncpg") else fw_dir) / n).read_text() for n in COPIED}
-    texts.update({n: (fw_dir / n).read_text() for n in ("rf_estimator.c", "rf_estimator.h")})
-    texts.update(agent_sources(Path(agent), ncpg_dir, online, seed, start_parameters(Path(agent), "optimised")))
-    for name, text in texts.items():
-        (out_dir / name).write_text(text)
-    lib = out_dir / "firmware.so"
-    r = subprocess.run(["gcc", *FLAGS, *(str(out_dir / s) for s in SOURCES), "-o", str(lib), "-lm"],
-                       capture_output=True, text=True)
-    if r.returncode != 0:
-        raise InputError(f"compiling the firmware for the host failed: {r.stderr.strip().splitlines()[:1]}")
-    return lib
 
 
 class Firmware:
@@ -200,12 +178,11 @@ class LoopResult:
     decisions: int
 
 
-def run_loop(scenario: Path, agent: Path, seed: int, online: bool, signals: str, imu_seed: int | None = None,
-             work: Path | None = None, duration: float | None = None, lib: Path | None = None,
-             imu_parameters: dict[str, float] | None = None) -> LoopResult:
-    """One swim of `scenario` with the firmware of `agent` (online or frozen, minibatch seed
-    `seed`) deciding on `signals`; Imu.fmu's noise seeded by imu_seed (default: seed), its
-    parameters `imu_parameters` (default: the BMI088's)."""
+def run_loop(scenario: Path, lib: Path, signals: str, imu_seed: int = 0, work: Path | None = None,
+             duration: float | None = None, imu_parameters: dict[str, float] | None = None) -> LoopResult:
+    """One swim of `scenario` with the firmware `lib` (export/host_library.build_library: an
+    agent, online or frozen, a minibatch seed) deciding on `signals`; Imu.fmu's noise seeded
+    by imu_seed, its parameters `imu_parameters` (default: the BMI088's)."""
     if signals not in SIGNALS:
         raise InputError(f"signals = {signals!r}: expected one of {SIGNALS}")
     from ...paths import fmu_path
@@ -214,8 +191,7 @@ def run_loop(scenario: Path, agent: Path, seed: int, online: bool, signals: str,
     from .compare import PeriodLog
     with tempfile.TemporaryDirectory(prefix="rf_imu_") as tmp_name:
         tmp = Path(work or tmp_name)
-        lib = lib or build_library(agent, tmp / "fw", online, seed)
-        imu = ImuSensor(fmu_path("Imu"), tmp / "imu", seed if imu_seed is None else imu_seed, imu_parameters)
+        imu = ImuSensor(fmu_path("Imu"), tmp / "imu", imu_seed, imu_parameters)
         try:
             ctl = ImuLoopController(Firmware(lib, imu.dt, imu.mount, imu.gyro_lag), imu, signals)
             log = PeriodLog(ctl)
