@@ -14,7 +14,7 @@ static void kahan_add(float *sum, float *comp, float x) {
 }
 
 static int sample_ok(float fx, float fy, float r, int32_t n) {
-    return n >= 1 && isfinite(fx) && isfinite(fy) && isfinite(r) && fabsf(fx) <= RF_EST_MAX_ACC &&
+    return n >= 1 && n <= RF_EST_MAX_BLOCK && isfinite(fx) && isfinite(fy) && isfinite(r) && fabsf(fx) <= RF_EST_MAX_ACC &&
            fabsf(fy) <= RF_EST_MAX_ACC && fabsf(r) <= RF_EST_MAX_RATE;
 }
 
@@ -63,7 +63,7 @@ RfEstStatus rf_est_update(RfEstimator *e, float fx, float fy, float r, int32_t n
      * block's means stand for: n samples at the ends of their sample periods average to the
      * signal at c = (n + 1) / (2n) of the block (the middle for many samples, the end for
      * one).  A product taken at the block's start instead drifts by c h <r dv/dt> per second. */
-    const float c = (float)(n + 1) / (float)(2 * n);
+    const float c = ((float)n + 1.0f) / (2.0f * (float)n);
     const float dv_c = (ay - w * e->up) * (c * h);
     const float du = (ax + w * (e->vp + dv_c)) * h;
     const float u_c = e->up + c * du;

@@ -36,6 +36,8 @@
 /* Inputs beyond these are a sensor fault: the BMI088's largest ranges (24 g, 2000 deg/s). */
 #define RF_EST_MAX_ACC 240.0f
 #define RF_EST_MAX_RATE 35.0f
+/* The most samples one call's means may stand for. */
+#define RF_EST_MAX_BLOCK 1000000
 
 typedef enum { RF_EST_OK = 0, RF_EST_BAD_ARGUMENT, RF_EST_NOT_STARTED, RF_EST_TRUNCATED } RfEstStatus;
 
@@ -61,17 +63,19 @@ typedef struct {
  * otherwise or for NULL. */
 RfEstStatus rf_est_init(RfEstimator *e, float dt, float mount_x, float mount_y, float gyro_lag);
 
-/* n >= 1 samples at rest whose means are f_x, f_y (m/s^2) and r (rad/s).  Before
- * rf_est_start only (RF_EST_BAD_ARGUMENT after it, for non-finite or out-of-range values
- * or n < 1: nothing changes). */
+/* n samples (1 <= n <= RF_EST_MAX_BLOCK) at rest whose means are f_x, f_y (m/s^2) and r
+ * (rad/s), each within +-RF_EST_MAX_ACC, +-RF_EST_MAX_RATE.  Before rf_est_start only
+ * (RF_EST_BAD_ARGUMENT after it, for non-finite or out-of-range values or n out of range:
+ * nothing changes). */
 RfEstStatus rf_est_calibrate(RfEstimator *e, float fx, float fy, float r, int32_t n);
 
 /* Let go: the biases are the calibration's means (zero without calibration samples), the
  * velocity zero, a period starts. */
 RfEstStatus rf_est_start(RfEstimator *e);
 
-/* n >= 1 samples (a block of n dt) whose means are f_x, f_y, r: the velocity integrated over
- * them, the block's end counted in the period.  RF_EST_NOT_STARTED before rf_est_start. */
+/* n samples (a block of n dt, 1 <= n <= RF_EST_MAX_BLOCK) whose means are f_x, f_y, r: the
+ * velocity integrated over them, the block's end counted in the period.  RF_EST_BAD_ARGUMENT
+ * (nothing changes) as for rf_est_calibrate; RF_EST_NOT_STARTED before rf_est_start. */
 RfEstStatus rf_est_update(RfEstimator *e, float fx, float fy, float r, int32_t n);
 
 /* The period since the last call (or rf_est_start): the mean of the head's u at its blocks'

@@ -111,6 +111,24 @@ def test_bad_input_is_refused_and_changes_nothing(est_lib):
     assert period(lib, e)[0] == 1   # fewer than 2 blocks
 
 
+def test_hostile_calls_under_asan_and_ubsan(tmp_path):
+    """tests/c/estimator_fuzz.c: 50 000 random calls with NaN, inf, huge and edge values and
+    bad block sizes: no sanitizer report, statuses as the header says, refused calls change
+    nothing."""
+    import os
+    from fmu_harness import ENV, SANITIZERS
+    exe = tmp_path / "estimator_fuzz"
+    r = subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-g", "-O1", *SANITIZERS,
+                        f"-I{ROOT / 'firmware'}", str(ROOT / "tests" / "c" / "estimator_fuzz.c"),
+                        str(ROOT / "firmware" / "rf_estimator.c"), "-o", str(exe), "-lm"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([str(exe), "20261222", "50000"], capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, **ENV))
+    assert r.returncode == 0 and "runtime error" not in r.stderr and "ERROR" not in r.stderr, r.stderr[-3000:]
+    accepted = int(r.stdout.split()[-2])
+    assert "estimator fuzz OK" in r.stdout and 10000 < accepted < 50000, r.stdout
+
+
 # ---------------------------------------------------------------- Controller.fmu, signals = 1
 
 @pytest.fixture(scope="module")
