@@ -133,9 +133,15 @@ def test_hostile_calls_under_asan_and_ubsan(tmp_path):
 
 @pytest.fixture(scope="module")
 def controller_fmu(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("fw_imu") / "fw"
-    assert cli_main(["export-firmware", "--agent", str(AGENT), "--out", str(out), "--fmu"]) == 0
-    return out / "Controller.fmu"
+    """Controller.fmu of the shipped agent as `export-firmware --fmu` builds it, without the
+    example's vectors (tests/test_firmware_fmu.py tests the verb)."""
+    from robofish_cosim.experiments.export.firmware import start_parameters
+    from robofish_cosim.experiments.export.fmu import build_fmu
+    from robofish_cosim.experiments.export.host_library import build_library
+    out = tmp_path_factory.mktemp("fw_imu")
+    build_library(AGENT, out, True, 0)
+    amps, lags = start_parameters(AGENT, "optimised")
+    return build_fmu(out, out / "Controller.fmu", AGENT.name, 0, [float(v) for v in (*amps, *lags)])
 
 
 def imu_system(tmp: Path, fmu: Path, duration: float, calibration: float = 5.0) -> Path:
@@ -157,7 +163,7 @@ def imu_system(tmp: Path, fmu: Path, duration: float, calibration: float = 5.0) 
 
 def test_controller_fmu_rests_calibrates_and_decides_on_estimates(controller_fmu, tmp_path):
     from robofish_cosim.io.trace_reader import read_trace
-    sc = imu_system(tmp_path, controller_fmu, 60.01)
+    sc = imu_system(tmp_path, controller_fmu, 42.01)
     assert cli_main(["run", str(sc), "--out", str(tmp_path / "out"), "--no-plots", "--quiet"]) == 0
     trace = read_trace(tmp_path / "out" / "trace.mcap")
     tab, sig = trace.table("/fmu/values"), trace.table("/signals")
@@ -167,16 +173,17 @@ def test_controller_fmu_rests_calibrates_and_decides_on_estimates(controller_fmu
     n = np.asarray(tab["controller.decisions"])
     at = np.nonzero(np.diff(n))[0] + 1
     # 5 s of calibration, then the first decision after 10 swimming periods, then every 3
-    assert np.allclose(t[at][:3] - 0.01, [15.0, 18.0, 21.0]) and len(at) == 16
+    assert np.allclose(t[at][:3] - 0.01, [15.0, 18.0, 21.0]) and len(at) == 10
     est_u, est_vr = np.asarray(tab["controller.mean_u"])[at], np.asarray(tab["controller.v_range"])[at]
     true_u = np.array([u[i - 100:i].mean() for i in at])   # the period that ended at the decision's step start
     true_vr = np.array([np.ptp(v[i - 100:i]) for i in at])
     print("mean u errors", np.round(est_u - true_u, 4), "v range errors", np.round(est_vr - true_vr, 4))
-    assert np.abs(est_u - true_u).max() < 0.04 and np.abs(est_vr - true_vr).max() < 0.08   # measured: 0.025, 0.057
+    assert np.abs(est_u - true_u).max() < 0.03 and np.abs(est_vr - true_vr).max() < 0.06   # measured: 0.014, 0.035
     assert np.asarray(tab["controller.online_updates"])[-1] > 0
 
 
-def test_controller_fmu_imu_state_replays_and_bad_imu_settings_are_refused(controller_fmu, tmp_path):
+@pytest.mark.parametrize("input_timing", [0, 1])
+def test_controller_fmu_imu_state_replays_and_bad_imu_settings_are_refused(controller_fmu, tmp_path, input_timing):
     from fmpy import extract, read_model_description
     from fmpy.fmi1 import FMICallException
     from fmpy.fmi2 import FMU2Slave
@@ -186,7 +193,7 @@ def test_controller_fmu_imu_state_replays_and_bad_imu_settings_are_refused(contr
                   modelIdentifier="Controller", instanceName="c")
     s.instantiate()
     s.setupExperiment(startTime=0.0)
-    s.setInteger([vr["signals"], vr["online_learning"]], [1, 1])
+    s.setInteger([vr["signals"], vr["online_learning"], vr["input_timing"]], [1, 1, input_timing])
     for name, bad in (("calibration_time", -1.0), ("imu_dt", 0.0), ("imu_mount_x", 5.0)):
         with pytest.raises(FMICallException):
             s.setReal([vr[name]], [bad])
@@ -212,9 +219,9 @@ def test_controller_fmu_imu_state_replays_and_bad_imu_settings_are_refused(contr
     assert np.all(first[:99, 3] == 0.0) and first[150, 3] != 0.0   # the tail still during the 1 s of calibration
     state = s.getFMUstate()
     blob = s.serializeFMUstate(state)
-    a = steps(300, 1500)
+    a = steps(300, 1250)   # the first decision at 11 s: 1 s at rest, then 10 periods
     s.setFMUstate(s.deSerializeFMUstate(blob))
-    b = steps(300, 1500, a[:, :3])
+    b = steps(300, 1250, a[:, :3])
     assert np.array_equal(a, b) and s.getInteger([vr["decisions"]])[0] > 0
     with pytest.raises(FMICallException):
         s.setReal([vr["acc_x"]], [1e6])

@@ -530,7 +530,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
         return status;
     }
     if (!s->swimming && s->steps >= s->calibration_steps) {  /* calibrated: let go and swim */
-        if (rf_est_start(&s->est) != RF_EST_OK || rf_cpg_swim(&s->c, 1) != RF_OK) {
+        /* input_timing 1: this step's samples, read at its end, are still of the rest */
+        if ((s->input_timing == 0 && rf_est_start(&s->est) != RF_EST_OK) || rf_cpg_swim(&s->c, 1) != RF_OK) {
             *s = before;
             return fail(in, "fmi2DoStep: the estimator or the N-CPG refused the start");
         }
@@ -550,8 +551,9 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
     if (s->input_timing == 1) {  /* u, v: the pike at t + h; the period's decision in the next step */
         const int rest_now = s->prev_rest;
         s->prev_rest = commanded_rest;
-        const int ok = add_sample(s);
+        int ok = add_sample(s);
         s->prev_rest = rest_now;
+        if (ok && commanded_rest && s->swimming) ok = rf_est_start(&s->est) == RF_EST_OK;  /* the last rest sample */
         if (!ok) {
             *s = before;
             return fail(in, "fmi2DoStep: the estimator refused the IMU's inputs");
