@@ -1,4 +1,4 @@
-"""Random FMI 3.0 call sequences (tests/c/fuzz3.c) against the sanitizer builds of the three
+"""Random FMI 3.0 call sequences (tests/c/fuzz3.c) against the sanitizer builds of the four
 FMI 3.0 twins in one process: seeded and reproducible.  Every fmi3Error comes with a logged
 message, fmi3GetFloat64 hands out finite numbers only, a refused fmi3SetFloat64 changes
 nothing, another model's serialized state is never taken, and ASan/UBSan report nothing."""

@@ -23,6 +23,8 @@ from test_win64 import _windows_path, wine  # noqa: F401 (the fixture: a fresh w
 
 # per model: a Float64 input array (elements, declared max) and a Float64 output array
 ARRAYS = {"NCPG": ("amplitude", "theta"), "Pike": ("theta", "joint_angle"), "Servo": ("command", "torque_limit")}
+#: the models the importer drives: it needs an array input (Imu's inputs u, v, r are scalars)
+IMPORTED = [m for m in MODELS if m in ARRAYS]
 
 
 def _unpacked(fmu, into):
@@ -49,7 +51,7 @@ def importer(tmp_path_factory):
 
 
 @pytest.mark.parametrize("build", ["release", "sanitize"])
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", IMPORTED)
 def test_c_importer(model, build, importer, fmi_builds, fmi3_sanitized, tmp_path):
     fmus = {m: pair[1] for m, pair in fmi_builds.items()} if build == "release" else fmi3_sanitized
     r = run_driver(importer, _args(model, fmus, tmp_path), timeout=120)
@@ -69,10 +71,10 @@ def win64_twins(tmp_path_factory) -> dict[str, object]:
         pytest.skip(f"{fcompile.CROSS_CC} not installed: no binaries/x86_64-windows")
     out = tmp_path_factory.mktemp("fmi3_win64")
     folders = {fmu_build.load_model(f).name: f for f in fmu_build.model_folders()}
-    return {m: build_model(folders[m], out, validate=True, win64=True, fmi_version=3) for m in MODELS}
+    return {m: build_model(folders[m], out, validate=True, win64=True, fmi_version=3) for m in IMPORTED}
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", IMPORTED)
 def test_c_importer_on_win64_under_wine(model, win64_twins, wine, tmp_path):
     loader, env = wine
     exe = tmp_path / "fmi3_importer.exe"

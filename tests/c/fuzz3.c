@@ -1,4 +1,4 @@
-/* Random FMI 3.0 call sequences against the FMI 3.0 twins (sanitizer builds), all three
+/* Random FMI 3.0 call sequences against the FMI 3.0 twins (sanitizer builds), all four
  * in one process (tests/test_fmi3_fuzz.py): any order of calls, hostile values, steps,
  * foreign and mutated states.  Properties checked after every call:
  *   - a call that returns fmi3Error has logged an error message (never a silent refusal);
@@ -6,7 +6,7 @@
  *   - a refused fmi3SetFloat64 changes nothing that fmi3GetFloat64 reads;
  * and the sanitizers see no memory error, leak or undefined behaviour.
  *
- *     fuzz3 SEED N (SO TOKEN META) x 3
+ *     fuzz3 SEED N (SO TOKEN META) x 4 (NCPG, Pike, Servo, Imu)
  *
  * META: one FMI 3.0 variable a line, "vr type size causality min max" (type F, I or B;
  * causality p parameter, i input, o output, x other).  Prints "fuzz3 OK: seed S, N
@@ -27,7 +27,7 @@
     X(fmi3GetFMUState) X(fmi3SetFMUState) X(fmi3FreeFMUState) X(fmi3SerializedFMUStateSize) \
     X(fmi3SerializeFMUState) X(fmi3DeserializeFMUState) X(fmi3EnterEventMode) X(fmi3EnterStepMode)
 
-#define N_MODELS 3
+#define N_MODELS 4
 #define MAX_VARS 128
 #define MAX_VALUES 64
 #define N_SLOTS 3
@@ -292,7 +292,7 @@ static int sequence(Model *models) {
 
 int main(int argc, char **argv) {
     setvbuf(stdout, NULL, _IOLBF, 0);
-    if (argc != 3 + 3 * N_MODELS) { printf("FAIL: usage: fuzz3 SEED N (SO TOKEN META) x 3\n"); return 2; }
+    if (argc != 3 + 3 * N_MODELS) { printf("FAIL: usage: fuzz3 SEED N (SO TOKEN META) x 4\n"); return 2; }
     unsigned long long seed = strtoull(argv[1], NULL, 10), n = strtoull(argv[2], NULL, 10);
     Model models[N_MODELS];
     for (int k = 0; k < N_MODELS; k++)
