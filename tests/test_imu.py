@@ -170,19 +170,18 @@ def test_same_seed_same_samples_other_seed_other_noise(imu):
 def test_fmu_state_get_set_and_serialize_reproduce_the_samples(imu):
     s = open_imu(imu, seed=5)
     ins = np.c_[np.linspace(0, 0.4, 200), 0.05 * np.sin(np.arange(200) * 0.3), 0.5 * np.cos(np.arange(200) * 0.2)]
-    outs = ["acc[1]", "acc[2]", "gyro[3]", "acc_mean[1]", "gyro_bias[3]", "samples"]
-    run(s, ins[:100], 0.01, outs[:5])
+    outs = ["acc[1]", "acc[2]", "gyro[3]", "acc_mean[1]", "gyro_bias[3]"]
+    run(s, ins[:100], 0.01, outs)
     state = s.getFMUstate()
     blob = s.serializeFMUstate(state)
     t0 = s.t
-    first = run(s, ins[100:], 0.01, outs[:5])
+    first = run(s, ins[100:], 0.01, outs)
     s.setFMUstate(state)
     s.t = t0
-    assert np.array_equal(run(s, ins[100:], 0.01, outs[:5]), first)
+    assert np.array_equal(run(s, ins[100:], 0.01, outs), first)
     s.setFMUstate(s.deSerializeFMUstate(blob))
     s.t = t0
-    assert np.array_equal(run(s, ins[100:], 0.01, outs[:5]), first)
-    assert s.getInteger([s.vr["samples"]])[0] == 2000
+    assert np.array_equal(run(s, ins[100:], 0.01, outs), first)
     bad = bytearray(blob)
     bad[len(bad) // 2] ^= 1
     with pytest.raises(FMICallException):

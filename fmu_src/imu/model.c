@@ -30,7 +30,7 @@
 typedef char imu_vr_check[(CONTIGUOUS(acc) && CONTIGUOUS(gyro) && CONTIGUOUS(acc_mean) && CONTIGUOUS(gyro_mean) &&
                            CONTIGUOUS(true_acc) && CONTIGUOUS(true_gyro) && CONTIGUOUS(acc_bias) &&
                            CONTIGUOUS(gyro_bias)) ? 1 : -1];
-typedef char imu_state_check[sizeof(ModelState) == 3 * 8 + NA * 2 * 8 + NA * 8 + 4 * 8 + 8 + 2 * 4 ? 1 : -1];
+typedef char imu_state_check[sizeof(ModelState) == 3 * 8 + NA * 2 * 8 + NA * 8 + 4 * 8 + 8 + 2 * 4 + 8 ? 1 : -1];
 
 #define P(d, name, k) ((d)->real[VR_##name##_1 + (k) - REAL_VR_BASE])
 
@@ -40,8 +40,9 @@ typedef char imu_state_check[sizeof(ModelState) == 3 * 8 + NA * 2 * 8 + NA * 8 +
 #define INPUT_LIMIT_FS 100.0
 /* A filter state beyond this many full-scale ranges is not one the model makes. */
 #define STATE_LIMIT_FS 1000.0
-/* The most samples an instance takes (the declared maximum of `samples`): 23 days at 1 kHz. */
-#define SAMPLES_MAX UINT64_C(2000000000)
+/* The most samples an instance takes: 2^53, beyond any run (285 000 years at 1 kHz); the
+ * wrapper's step count has the same bound. */
+#define SAMPLES_MAX (UINT64_C(1) << 53)
 /* Box-Muller's largest deviate: sqrt(-2 ln 2^-53) = 8.57. */
 #define NORMAL_MAX 8.6
 
@@ -233,17 +234,15 @@ fmi2Status model_initialize(ModelInstance *comp, ModelData *d) {
         }
     }
     set_bias_outputs(d);
-    I(d, samples) = 0;
     return fmi2OK;
 }
 
 fmi2Status model_do_step(ModelInstance *comp, ModelData *d, double t, uint64_t n, double dt, double dt_last) {
     ModelState *s = &d->s;
     const double h = step_length(n, dt, dt_last);
-    if ((uint64_t)I(d, samples) + n > SAMPLES_MAX) {
-        fmu_log(comp, fmi2Error, "logStatusError", "at t = %g s: the sample counter would pass 2e9 "
-                "(%lld samples at dt = %g s: %g days); start a new instance", t, (long long)I(d, samples) + (long long)n,
-                dt, (double)SAMPLES_MAX * dt / 86400.0);
+    if (s->samples > SAMPLES_MAX - n) {
+        fmu_log(comp, fmi2Error, "logStatusError", "at t = %g s: the sample counter would pass 2^53; start a new instance",
+                t);
         return fmi2Error;
     }
     const Sensor c = sensor_of(d);
@@ -280,7 +279,7 @@ fmi2Status model_do_step(ModelInstance *comp, ModelData *d, double t, uint64_t n
         P(d, true_gyro, k) = f[3 + k];
     }
     set_bias_outputs(d);
-    I(d, samples) += (fmi2Integer)n;
+    s->samples += n;
     s->u_prev = u1;
     s->v_prev = v1;
     s->r_prev = r1;
@@ -328,7 +327,7 @@ const char *model_check_state(const ModelData *d, char *buf, size_t n) {
     }
     if (P(d, true_acc, 2) != R(d, gravity) || P(d, true_gyro, 0) != 0.0 || P(d, true_gyro, 1) != 0.0)
         return "the true z specific force is not gravity or the true roll or pitch rate is not zero";
-    if (I(d, samples) < 0 || (uint64_t)I(d, samples) < d->steps) return "the sample count is below the internal steps taken";
+    if (s->samples < d->steps || s->samples > SAMPLES_MAX) return "the sample count is below the internal steps taken or past 2^53";
     return NULL;
 }
 

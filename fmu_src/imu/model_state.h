@@ -14,6 +14,7 @@ typedef struct {
     double spare;                    /* Box-Muller's second normal deviate, when has_spare */
     int32_t has_spare;
     int32_t reserved;                /* zero: the struct has no padding bytes */
+    uint64_t samples;                /* samples taken since the start */
 } ModelState;
 
 #endif
