@@ -1,5 +1,5 @@
 """The table of docs/adaptation.md, "On estimated signals": frozen and online firmware deciding
-on the true or the IMU-estimated signals (about 3 minutes on 2 cores).
+on the true or the IMU-estimated signals (about 4 minutes on 2 cores).
 
     .venv/bin/python -m studies.imu_adaptation [AGENTS_DIR] [--seeds 0 1] [--scenarios adapt_actuator_fault ... calm]
 
