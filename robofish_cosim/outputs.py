@@ -163,13 +163,44 @@ def write_csv(path: str | Path, header: Sequence[str], rows: Iterable[Sequence[A
     return write_text(path, buf.getvalue())
 
 
-def save_figure(fig, path: str | Path, **kwargs) -> Path:
-    """`fig.savefig(path, **kwargs)`, atomically (the format from the suffix of `path`)."""
+def save_figure(fig, path: str | Path, quick: bool = False, **kwargs) -> Path:
+    """`fig.savefig(path, **kwargs)`, atomically (the format from the suffix of `path`).
+    `quick`: a PNG of at most `dpi` given is written by `quick_png` instead."""
     path = Path(path)
     kwargs.setdefault("format", path.suffix.lstrip(".") or "png")
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, **kwargs)
+        if quick and kwargs["format"] == "png" and set(kwargs) <= {"format", "dpi"}:
+            quick_png(fig, tmp, kwargs.get("dpi", fig.dpi))
+        else:
+            fig.savefig(tmp, **kwargs)
     return path
+
+
+def quick_png(fig, path: str | Path, dpi: float) -> None:
+    """`fig` as a PNG at `dpi`: the pixels `savefig` draws, but in RGB where every pixel is
+    opaque (a figure on its white face) and zlib level 1 (savefig: RGBA at level 6).  The
+    same image (decoded, each pixel equal) at about half the encoding time of a run's plot
+    and a file a few per cent smaller (BENCHMARKS.md, "Short runs")."""
+    import io
+
+    import matplotlib
+    import numpy as np
+    from PIL import Image, PngImagePlugin
+    buf = io.BytesIO()
+    fig.savefig(buf, format="rgba", dpi=dpi)
+    data = np.frombuffer(buf.getbuffer(), np.uint8)
+    w_in, h_in = fig.get_size_inches()
+    size = next(((w, h) for w in {int(w_in * dpi), round(w_in * dpi)} for h in {int(h_in * dpi), round(h_in * dpi)}
+                 if w * h * 4 == data.size), None)
+    if size is None:  # (not the size matplotlib draws at: let it write the file)
+        fig.savefig(path, format="png", dpi=dpi)
+        return
+    rgba = data.reshape(size[1], size[0], 4)
+    opaque = bool((rgba[..., 3] == 255).all())
+    info = PngImagePlugin.PngInfo()
+    info.add_text("Software", f"Matplotlib version{matplotlib.__version__}, https://matplotlib.org/")
+    Image.fromarray(np.ascontiguousarray(rgba[..., :3]) if opaque else rgba, "RGB" if opaque else "RGBA").save(
+        path, format="png", compress_level=1, dpi=(dpi, dpi), pnginfo=info)
 
 
 # ---------------------------------------------------------------------- output folders

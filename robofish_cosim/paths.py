@@ -18,6 +18,7 @@ also move them); `robofish build`, `make` and the test session rebuild anyway.
 from __future__ import annotations
 
 import os
+import stat
 import tomllib
 import warnings
 from pathlib import Path
@@ -32,8 +33,15 @@ class StaleFMUWarning(UserWarning):
 
 
 def source_checkout() -> Path | None:
-    """The source checkout this package runs from (the folder with ``fmu_src/``), or None."""
-    return ROOT if (ROOT / "fmu_src").is_dir() else None
+    """The source checkout this package runs from (the folder with ``fmu_src/``), or None
+    (looked up once per process: a sweep locates its FMUs at every point)."""
+    global _CHECKOUT
+    if _CHECKOUT is None:
+        _CHECKOUT = (ROOT if (ROOT / "fmu_src").is_dir() else None,)
+    return _CHECKOUT[0]
+
+
+_CHECKOUT: tuple[Path | None] | None = None
 
 
 def fmu_dir() -> Path:
@@ -91,12 +99,16 @@ def fmu_path(model: str, sanitize: bool = False) -> Path:
     it is older than its sources.  Never builds."""
     out = fmu_dir() / "sanitize" if sanitize else fmu_dir()
     path = out / f"{model}.fmu"
-    if not path.is_file():
+    try:
+        st = os.stat(path)  # (one stat for both questions: a file? which version?)
+    except (OSError, ValueError):
+        st = None
+    if st is None or not stat.S_ISREG(st.st_mode):
         command = "robofish build" + (" --sanitize" if sanitize else "")
         known = sorted(_model_folders())
         hint = f" (the models in fmu_src/ are {', '.join(known)})" if known and model not in known else ""
         raise FileNotFoundError(f"no FMU {path}{hint}: build it with `{command}`")
-    version = (str(path), path.stat().st_mtime_ns)
+    version = (str(path), st.st_mtime_ns)
     if version in _CHECKED:  # each built file is compared with its sources once per process
         return path
     _CHECKED.add(version)

@@ -13,15 +13,15 @@ def pyplot():
     return plt
 
 
-def write_figure(fig, path, dpi: int = 110, tight: bool = True):
+def write_figure(fig, path, dpi: int = 110, tight: bool = True, quick: bool = False):
     """Lay `fig` out (`tight`: matplotlib's tight_layout; False: the figure's own margins,
-    `fixed_margins`), write it to `path` atomically (`outputs.save_figure`) and close it,
-    also when writing fails.  Returns the path."""
-    from ..outputs import save_figure
+    `fixed_margins`), write it to `path` atomically (`outputs.save_figure`; `quick`: a PNG
+    by `outputs.quick_png`) and close it, also when writing fails.  Returns the path."""
+    from .. import outputs
     try:
         if tight:
             fig.tight_layout()
-        return save_figure(fig, path, dpi=dpi)
+        return outputs.save_figure(fig, path, dpi=dpi, **({"quick": True} if quick else {}))
     finally:
         pyplot().close(fig)
 

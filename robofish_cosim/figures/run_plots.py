@@ -59,11 +59,11 @@ def write_run_plots(out_dir: Path, t: np.ndarray, sig: dict[str, np.ndarray], ti
     ax.set_title(f"{title}: trajectory")
     ax.legend(loc="best", fontsize=8)
     fixed_margins(fig, left=0.75, right=0.2, bottom=0.55, top=0.35)
-    paths.append(write_figure(fig, out_dir / "trajectory.png", dpi=120, tight=False))
+    paths.append(write_figure(fig, out_dir / "trajectory.png", dpi=120, tight=False, quick=True))
     fig = signals_figure(t, sig, title, boundaries, first_period, theta_label, marks)
     titled = any(a.get_title(loc) for a in fig.axes[1:] for loc in ("left", "center", "right"))  # the servo panel's
     fixed_margins(fig, left=1.0, right=0.15, bottom=0.5, top=0.3 + (0.2 if marks else 0.0), gap=0.3 if titled else 0.12)
-    paths.append(write_figure(fig, out_dir / "signals.png", dpi=120, tight=False))
+    paths.append(write_figure(fig, out_dir / "signals.png", dpi=120, tight=False, quick=True))
     return paths
 
 

@@ -315,11 +315,12 @@ def _cell(v: Any) -> Any:
 SYSTEM_KEYS = ("fmus", "system", "servo", "configuration")
 
 
-def check_memory_budget(sw: Sweep) -> None:
-    """InputError before any point runs if a point would record more than a run's budget
-    of signals (scenario.schema.run_budget_problem; the steps were checked as the sweep
-    file was loaded): counted for the points that swim the first point's system (one
-    built for it here), the others when they run."""
+def check_memory_budget(sw: Sweep, keep: bool = False) -> None:
+    """InputError before any point runs if a point would record more than a run's budget of
+    signals (scenario.schema.run_budget_problem; the steps were checked as the sweep file was
+    loaded): counted for the points that swim the first point's system (built for it here),
+    the others when they run.  `keep` (the points run in this process): that system is kept
+    as this process's worker resource, which the first point reuses (`run_point`)."""
     from ...cosim.fish import DEFAULT_COMM_STEP, PikeSystem
     from ...errors import InputError
     from ...scenario.schema import run_budget_problem
@@ -333,8 +334,14 @@ def check_memory_budget(sw: Sweep) -> None:
         return  # (refused when the sweep file was loaded)
     from ...scenario import parse_scenario
     first = parse_scenario(sw.points[0].doc, sw.source, sw.base_path.parent)
-    with PikeSystem(**first.system_arguments()) as system:
-        signals = len(system.master.signals)
+    if keep:  # (the key run_point looks it up by)
+        from ..execution.worker_process import worker_resource
+        from ..single_run.reuse import system_key
+        build = lambda: PikeSystem(**first.system_arguments())  # noqa: E731
+        signals = len(worker_resource(("PikeSystem",) + system_key(first), build).master.signals)
+    else:
+        with PikeSystem(**first.system_arguments()) as system:
+            signals = len(system.master.signals)
     problem = run_budget_problem(duration, h, signals)
     if problem:
         raise InputError(f"{sw.source}: point {longest.index} ({', '.join(f'{k} = {v!r}' for k, v in longest.values.items())}): "
@@ -350,7 +357,7 @@ def run_sweep(sweep: Sweep | str | Path, out_dir: str | Path, executor: Executor
     decides the exit status).  `points_per_job`: points run as one job (fewer, larger jobs
     for many small points on a cluster: the driver's cost per job is shared; docs/ray.md)."""
     sw = sweep if isinstance(sweep, Sweep) else load_sweep(sweep)
-    check_memory_budget(sw)
+    check_memory_budget(sw, keep=isinstance(executor, Executor) and executor.kind == "serial")
     out = Path(out_dir)
     plot_names = ()
     if plots:
