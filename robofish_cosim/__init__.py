@@ -4,8 +4,7 @@ Importing the package registers the Gymnasium env ids (`envs.register`) for whoe
 gymnasium, without importing gymnasium itself: where gymnasium is already imported they are
 registered at once; otherwise when gymnasium is first imported (`_AfterImport` below), so that
 a command that never uses the env (`robofish run`, a sweep worker) does not pay gymnasium's and
-the env package's import (about 0.45 s of a short run's process, BENCHMARKS.md "Short runs")."""
-import importlib.abc
+the env package's import (BENCHMARKS.md, "Short runs")."""
 import sys
 
 __version__ = "0.1.0"
@@ -33,7 +32,7 @@ def _register_envs(just_done: str | None = None) -> bool:
     return True
 
 
-class _AfterImport(importlib.abc.MetaPathFinder):
+class _AfterImport:  # (a meta path finder: importlib.abc's base class alone costs 20 ms to import)
     """Registers the env ids as soon as gymnasium (or the env package, which imports it) has
     been imported, then leaves sys.meta_path.  It finds nothing itself: it asks the finders
     after it and wraps the found module's execution."""

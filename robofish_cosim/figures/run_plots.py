@@ -56,7 +56,7 @@ def write_run_plots(out_dir: Path, t: np.ndarray, sig: dict[str, np.ndarray], ti
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(f"{title}: trajectory")
+    ax.set_title(f"{title}: trajectory", y=1.0)  # (y given: no search for room above the axes)
     ax.legend(loc="best", fontsize=8)
     fixed_margins(fig, left=0.75, right=0.2, bottom=0.55, top=0.35)
     paths.append(write_figure(fig, out_dir / "trajectory.png", dpi=120, tight=False, quick=True))
@@ -125,7 +125,7 @@ def signals_figure(t: np.ndarray, sig: dict[str, np.ndarray], title: str = "", b
         a.legend(loc="upper right", fontsize=7, ncol=4)
     axes[-1].set_xlabel("t (s)")
     axes[0].set_title(f"{title}: speeds, current, power" + (", servos" if has_servos(sig) else "")
-                      + ("\ndotted: events, grey: a disturbance ramping in or out" if marks else ""), fontsize=10)
+                      + ("\ndotted: events, grey: a disturbance ramping in or out" if marks else ""), fontsize=10, y=1.0)
     return fig
 
 
