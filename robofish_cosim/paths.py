@@ -50,7 +50,15 @@ def fmu_dir() -> Path:
     if env:
         return Path(env).expanduser()
     root = source_checkout()
-    return root / "fmus" if root else Path.cwd() / "fmus"
+    if root is None:
+        return Path.cwd() / "fmus"
+    global _CHECKOUT_FMUS
+    if _CHECKOUT_FMUS is None:
+        _CHECKOUT_FMUS = root / "fmus"
+    return _CHECKOUT_FMUS
+
+
+_CHECKOUT_FMUS: Path | None = None
 
 
 _CHECKED: set[tuple[str, int]] = set()  # FMU files (path, mtime) already compared with their sources
@@ -98,17 +106,18 @@ def fmu_path(model: str, sanitize: bool = False) -> Path:
     Raises FileNotFoundError when it has not been built; warns (`StaleFMUWarning`) when
     it is older than its sources.  Never builds."""
     out = fmu_dir() / "sanitize" if sanitize else fmu_dir()
-    path = out / f"{model}.fmu"
+    name = os.path.join(out, f"{model}.fmu")  # (a sweep asks at every point: strings, one stat)
     try:
-        st = os.stat(path)  # (one stat for both questions: a file? which version?)
+        st = os.stat(name)
     except (OSError, ValueError):
         st = None
+    path = Path(name)
     if st is None or not stat.S_ISREG(st.st_mode):
         command = "robofish build" + (" --sanitize" if sanitize else "")
         known = sorted(_model_folders())
         hint = f" (the models in fmu_src/ are {', '.join(known)})" if known and model not in known else ""
         raise FileNotFoundError(f"no FMU {path}{hint}: build it with `{command}`")
-    version = (str(path), st.st_mtime_ns)
+    version = (name, st.st_mtime_ns)
     if version in _CHECKED:  # each built file is compared with its sources once per process
         return path
     _CHECKED.add(version)
