@@ -302,9 +302,8 @@ class SweepRun:
                         + [m.get(k, "") for k in metrics] + [r.get("wall_time") if r.get("wall_time") is not None else ""])
         return cols, rows
 
-    def write_table(self) -> Path:
-        cols, rows = self.table_rows()
-        return write_csv(self.out / "table.csv", cols, rows)
+    def write_table(self, table: tuple[list[str], list[list[Any]]] | None = None) -> Path:
+        return write_csv(self.out / "table.csv", *(table or self.table_rows()))
 
 
 def _cell(v: Any) -> Any:
@@ -382,13 +381,12 @@ def run_sweep(sweep: Sweep | str | Path, out_dir: str | Path, executor: Executor
             if bar is not None:
                 bar.close()
         with sigint.interruptible(10 ** 9):  # the outputs are written whatever comes
-            files = [runner.write_table()]
+            cols, rows = runner.table_rows()  # (once: the table, the plots and sweep.json's columns)
+            files = [runner.write_table((cols, rows))]
             if plots:
                 from ...figures.sweep_plots import write_sweep_plots
-                cols, rows = runner.table_rows()
                 files += write_sweep_plots(sw, cols, rows, out)
             recs = [runner.records[p.id] for p in sw.points if p.id in runner.records]
-            cols, _ = runner.table_rows()
             state.update(status=status, wall_time=time.perf_counter() - wall0,
                          complete=sum(r["status"] == "complete" for r in recs),
                          failed=sum(r["status"] != "complete" for r in recs),
