@@ -9,6 +9,8 @@
     one process), in the bounded and the paper configuration: wall and CPU time per point
     (the whole `run_sweep` over 64, each sweep starting without a built system, as a
     worker's first sweep does; the best of 3 sweeps in each process).
+The machine is shared: the tables give the best of the turns (the run least disturbed by other
+jobs) with the median beside it, and the ratio of the bests.
 (3) the floor: `Master.step` for a point's 300 steps on a reused system (CPU, best of 20,
     this tree), what a point computes.
 
@@ -134,31 +136,32 @@ def main() -> None:
 
     med = statistics.median
     print(f"\n`robofish run scenarios/calm.toml --duration 4 --quiet` (bounded configuration, servos), a fresh "
-          f"process each, median of {args.repeat} (best in brackets):\n")
-    print("| variant | in-run (summary wall_time), s | before / after | process wall, s | before / after "
-          "| process CPU, s | before / after |")
+          f"process each, {args.repeat} each: the best (the least disturbed by other jobs) and the median; "
+          f"before / after of the best:\n")
+    print("| variant | in-run (summary wall_time), s: best / median | before / after | process wall, s | "
+          "before / after | process CPU, s | before / after |")
     print("|---|---:|---:|---:|---:|---:|---:|")
     for p in (True, False):
-        ref = {k: med(r[k] for r in runs[("before", p)]) for k in ("in_run", "process", "cpu")}
+        ref = {k: min(r[k] for r in runs[("before", p)]) for k in ("in_run", "process", "cpu")}
         for t in trees:
             rs = runs[(t, p)]
             cells = []
             for k in ("in_run", "process", "cpu"):
-                m = med(r[k] for r in rs)
-                cells += [f"{m:.3f} ({min(r[k] for r in rs):.3f})", f"{ref[k] / m:.2f}"]
+                best = min(r[k] for r in rs)
+                cells += [f"{best:.3f} / {med(r[k] for r in rs):.3f}", f"{ref[k] / best:.2f}"]
             print(f"| {t}, {'plots (the default)' if p else '--no-plots'} | " + " | ".join(cells) + " |")
-    print(f"\nA 64-point sweep of 3 s points, serial, per point (best of 3 sweeps in a process, median of "
-          f"{args.repeat} processes):\n")
-    print("| configuration | variant | wall per point, ms | CPU per point, ms | before / after (CPU) "
-          "| the 300 steps alone (CPU), ms |")
+    print(f"\nA 64-point sweep of 3 s points, serial, per point: in each of {args.repeat} processes the best of 3 "
+          f"sweeps; over the processes the best and the median; before / after of the best:\n")
+    print("| configuration | variant | CPU per point, ms: best / median | before / after | wall per point, ms: "
+          "best / median | the 300 steps alone (CPU, best of 20), ms |")
     print("|---|---|---:|---:|---:|---:|")
     for c in ("bounded", "paper"):
-        ref = med(x["cpu"] for x in sweeps[("before", c)])
+        ref = min(x["cpu"] for x in sweeps[("before", c)])
         for t in trees:
             rs = sweeps[(t, c)]
-            cpu = med(x["cpu"] for x in rs)
-            print(f"| {c} | {t} | {med(x['wall'] for x in rs):.2f} | {cpu:.2f} | {ref / cpu:.2f} | {floors[c]:.2f} |")
-
+            cpu = min(x["cpu"] for x in rs)
+            print(f"| {c} | {t} | {cpu:.2f} / {med(x['cpu'] for x in rs):.2f} | {ref / cpu:.2f} | "
+                  f"{min(x['wall'] for x in rs):.2f} / {med(x['wall'] for x in rs):.2f} | {floors[c]:.2f} |")
 
 if __name__ == "__main__":
     main()
