@@ -165,7 +165,7 @@ def write_csv(path: str | Path, header: Sequence[str], rows: Iterable[Sequence[A
 
 def save_figure(fig, path: str | Path, quick: bool = False, **kwargs) -> Path:
     """`fig.savefig(path, **kwargs)`, atomically (the format from the suffix of `path`).
-    `quick`: a PNG of at most `dpi` given is written by `quick_png` instead."""
+    `quick`: a PNG asked for with no savefig option but `dpi` is written by `quick_png`."""
     path = Path(path)
     kwargs.setdefault("format", path.suffix.lstrip(".") or "png")
     with atomic_path(path) as tmp:
