@@ -92,7 +92,7 @@ def test_at_rest_it_reads_bias_plus_gravity_with_the_datasheet_noise(imu):
     # the filtered noise is correlated over a few samples: the mean's tolerance allows for it
     assert np.all(np.abs(y.mean(axis=0) - expected_mean) < 6 * np.array(sd) / np.sqrt(len(y) / 10))
     assert np.allclose(y.std(axis=0), sd, rtol=0.05), (y.std(axis=0), sd)
-    # about 0.02 m/s2 and 2.6e-3 rad/s for the BMI088 at 145 Hz and 116 Hz
+    # 0.019 m/s2 and 2.7e-3 rad/s for the BMI088 at 145 Hz and 116 Hz
     assert 0.015 < sd[0] < 0.025 and 0.002 < sd[3] < 0.0032
 
 
