@@ -13,29 +13,7 @@
 
 #include "rf_estimator.h"
 
-static uint64_t rng_state;
-
-static uint32_t next(void) {  /* xorshift64* */
-    rng_state ^= rng_state >> 12;
-    rng_state ^= rng_state << 25;
-    rng_state ^= rng_state >> 27;
-    return (uint32_t)((rng_state * 2685821657736338717ull) >> 32);
-}
-
-static float uniform(float lo, float hi) { return lo + (hi - lo) * (float)(next() >> 8) / 16777216.0f; }
-
-static float hostile(float lo, float hi) {
-    switch (next() % 12) {
-    case 0: return NAN;
-    case 1: return (next() & 1) ? INFINITY : -INFINITY;
-    case 2: return (next() & 1) ? 3e38f : -3e38f;
-    case 3: return lo;
-    case 4: return hi;
-    case 5: return nextafterf(lo, -INFINITY);
-    case 6: return nextafterf(hi, INFINITY);
-    default: return uniform(lo, hi);
-    }
-}
+#include "hostile_floats.h"
 
 static int32_t block(void) {
     switch (next() % 8) {
