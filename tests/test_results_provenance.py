@@ -83,6 +83,17 @@ def test_the_shipped_agent_comes_from_the_current_code():
         assert (SHIPPED / name).is_file()
 
 
+def test_every_shipped_agent_comes_from_the_current_code():
+    """agents/trained/seed1 (the IMU adaptation's second agent, `robofish train --configuration
+    paper --seeds 1`) and any other shipped agent: trained on today's fingerprint, by its seed."""
+    shipped = sorted((ROOT / "agents" / "trained").glob("seed*/provenance.json"))
+    assert len(shipped) >= 2
+    for path in shipped:
+        provenance = json.loads(path.read_text())
+        assert provenance["source_fingerprint"] == source_fingerprint(), f"{path}: retrain it ({provenance['run']})"
+        assert path.parent.name == f"seed{provenance['seed']}" and (path.parent / "agent.pt").is_file()
+
+
 def test_a_run_written_elsewhere_never_replaces_the_shipped_agent(tmp_path):
     """Only a run that writes docs/results.md ships its agent by default; --agent-out ships
     it where asked, with its provenance."""
