@@ -5,6 +5,7 @@ nothing) and names the page it writes in its docstring; docs/ keeps only pages, 
     results          docs/results.md, docs/data/results_seeds.csv, docs/results_convergence.png,
                      the shipped agent agents/trained/seed0
     adaptation       the tables of docs/adaptation.md
+    imu_adaptation   docs/adaptation.md, "On estimated signals", and docs/firmware.md's estimator errors
     calibration      docs/calibration.md
     validation       docs/validation.md's figure and docs/validation_model.csv
     turning          docs/turning.md's figure and docs/turning_model.csv

@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -37,13 +38,15 @@ LOOPBACK = ("127.", "[::ffff:127.", "[::1]")
 
 
 @pytest.fixture(scope="module")
-def cluster(tmp_path_factory):
+def cluster():
     """The address of a running two-node Ray cluster on 127.0.0.1: Ray's own
     `cluster_utils.Cluster` (its nodes' processes below this one), as a single-node Ray
     (`ray_setup.single_node_ray_environment`: without it Ray gives the nodes the machine's
-    network address and its servers listen on every interface)."""
+    network address and its servers listen on every interface).  Its temp dir is a short
+    one under /tmp: Ray's socket paths below it must stay within AF_UNIX's 107 bytes, which
+    pytest's own (…/pytest-161/popen-gw0/ray0/session_<date>_<pid>/sockets/…) can exceed."""
     from ray.cluster_utils import Cluster
-    tmp = tmp_path_factory.mktemp("ray")
+    tmp = Path(tempfile.mkdtemp(prefix="rf", dir="/tmp"))
     node = dict(num_cpus=1, object_store_memory=80_000_000, include_dashboard=False, temp_dir=str(tmp))
     with ray_setup.single_node_ray_environment(ray):
         nodes = Cluster(shutdown_at_exit=True)
@@ -62,6 +65,7 @@ def cluster(tmp_path_factory):
             yield nodes.address
         finally:
             nodes.shutdown()
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _descendants(pid: int) -> set[int]:
@@ -152,7 +156,6 @@ def test_ray_workers_leave_no_extracted_fmus(tmp_path):
     """Ray ends its workers without their atexit hooks: Workers.close has each worker close
     its FMUs first, so a --ray run leaves no extracted FMU folder behind."""
     import sys
-    import tempfile
     tmp = Path(tempfile.mkdtemp(prefix="rf", dir="/tmp"))  # short: Ray's sockets live under TMPDIR too
     try:
         env = {**os.environ, "TMPDIR": str(tmp)}
