@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-HOST_FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-Wconversion",
-              "-DNCPG_FLOAT=1", "-fPIC", "-shared"]
+from robofish_cosim.experiments.export.host_library import FLAGS as HOST_FLAGS  # noqa: F401 (the export's flags)
+from robofish_cosim.experiments.adaptation.imu_loop import F, I32, Decision  # noqa: F401 (the firmware's RfDecision)
 FW_SOURCES = ("robofish_fw.c", "ncpg_core.c", "rf_agent.c")
 
 
@@ -31,7 +31,6 @@ SCHEDULE = [(0.0, dict(a=[10, 15, 20, 25], p=[30, 15, 15], f=1.0, o=[0, 0, 0, 0]
             (50.0, dict(a=[0, 5, 10, 55], p=[45, 10, 35], f=0.6, o=[0, 0, 0, 0]))]
 
 
-
 def random_schedule(seed: int, seconds: float, hold=(4.0, 12.0)):
     """A random command schedule like SCHEDULE: every hold[0]..hold[1] s new amplitudes and
     lags (0-55 deg), a frequency (0.5-2 Hz) and offsets (+-20 deg), on a 5 deg grid (60 and
@@ -43,17 +42,6 @@ def random_schedule(seed: int, seconds: float, hold=(4.0, 12.0)):
                             f=float(np.round(rng.uniform(0.5, 2.0), 2)), o=list(rng.integers(-4, 5, 4) * 5.0))))
         t += float(np.round(rng.uniform(*hold), 3))
     return out
-
-
-F = ctypes.c_float
-I32 = ctypes.c_int32
-
-
-class Decision(ctypes.Structure):
-    """RfDecision of robofish_fw.h (every field 4 bytes: no padding)."""
-    _fields_ = [("reward", F), ("terminated", I32), ("observation", F * 8), ("q", F * 15),
-                ("greedy_action", I32), ("reverted", I32), ("constraint_violated", I32),
-                ("amplitudes_deg", F * 4), ("lags_deg", F * 3), ("loss", F), ("learned", I32), ("updates", I32)]
 
 
 def farray(values, n: int):

@@ -32,7 +32,7 @@ SIGNALS = ("true", "imu")
 
 
 class Decision(ctypes.Structure):
-    """RfDecision of robofish_fw.h (every field 4 bytes: no padding)."""
+    """RfDecision of robofish_fw.h (every field 4 bytes: no padding), as rf_decide fills it."""
     _fields_ = [("reward", F), ("terminated", I32), ("observation", F * 8), ("q", F * 15),
                 ("greedy_action", I32), ("reverted", I32), ("constraint_violated", I32),
                 ("amplitudes_deg", F * 4), ("lags_deg", F * 3), ("loss", F), ("learned", I32), ("updates", I32)]
@@ -85,43 +85,28 @@ class Firmware:
 
 
 class ImuSensor:
-    """Imu.fmu through fmpy, stepped at the co-simulation's communication step."""
+    """Imu.fmu (the project's `cosim.fmu.FMU`), stepped at the co-simulation's communication step."""
 
-    VARS = ("u", "v", "r", "acc_mean[1]", "acc_mean[2]", "gyro_mean[3]", "mount_x", "mount_y", "dt")
-
-    def __init__(self, fmu: Path, tmp: Path, seed: int, parameters: dict[str, float] | None = None):
-        from fmpy import extract, read_model_description
-        from fmpy.fmi2 import FMU2Slave
-        md = read_model_description(str(fmu))
-        self.vr = {v.name: v.valueReference for v in md.modelVariables}
-        self.s = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu), str(tmp)), modelIdentifier="Imu",
-                           instanceName="imu")
-        self.s.instantiate()
-        self.s.setupExperiment(startTime=0.0)
-        self.s.setInteger([self.vr["seed"]], [seed])
-        for name, value in (parameters or {}).items():
-            self.s.setReal([self.vr[name]], [float(value)])
-        self.s.enterInitializationMode()
-        self.s.exitInitializationMode()
-        self.t = 0.0
-        self.dt, mx, my, fa, fg = self.s.getReal([self.vr[n] for n in ("dt", "mount_x", "mount_y", "acc_bandwidth",
-                                                                           "gyro_bandwidth")])
-        self.mount = (mx, my)
+    def __init__(self, fmu: Path, seed: int, parameters: dict[str, float] | None = None):
+        from ...cosim.fmu import FMU
+        self.f = FMU(fmu, "imu")
+        self.f.initialize(parameters={"seed": int(seed), **{k: float(v) for k, v in (parameters or {}).items()}})
+        got = self.f.get(["dt", "mount_x", "mount_y", "acc_bandwidth", "gyro_bandwidth"])
+        self.dt, self.mount = float(got["dt"]), (float(got["mount_x"]), float(got["mount_y"]))
         # the group delay at low frequency of a second-order Butterworth at fc: sqrt(2) / (2 pi fc)
-        self.gyro_lag = float(np.sqrt(2.0) / (2 * np.pi) * (1.0 / fg - 1.0 / fa))
-        self._in = [self.vr[n] for n in ("u", "v", "r")]
-        self._out = [self.vr[n] for n in ("acc_mean[1]", "acc_mean[2]", "gyro_mean[3]")]
+        self.gyro_lag = float(np.sqrt(2.0) / (2 * np.pi) * (1.0 / got["gyro_bandwidth"] - 1.0 / got["acc_bandwidth"]))
+        self._in = self.f.buffer(["u", "v", "r"])
+        self._out = self.f.buffer(["acc_mean[1]", "acc_mean[2]", "gyro_mean[3]"])
 
     def step(self, u: float, v: float, r: float, h: float) -> tuple[float, float, float]:
-        self.s.setReal(self._in, [u, v, r])
-        self.s.doStep(self.t, h)
-        self.t += h
-        fx, fy, gz = self.s.getReal(self._out)
-        return fx, fy, gz
+        self._in.values[:] = (u, v, r)
+        self.f.set_real(self._in)
+        self.f.do_step(h)
+        fx, fy, gz = self.f.get_real(self._out)
+        return float(fx), float(fy), float(gz)
 
     def close(self) -> None:
-        self.s.terminate()
-        self.s.freeInstance()
+        self.f.close()
 
 
 @dataclass
@@ -191,7 +176,7 @@ def run_loop(scenario: Path, lib: Path, signals: str, imu_seed: int = 0, work: P
     from .compare import PeriodLog
     with tempfile.TemporaryDirectory(prefix="rf_imu_") as tmp_name:
         tmp = Path(work or tmp_name)
-        imu = ImuSensor(fmu_path("Imu"), tmp / "imu", imu_seed, imu_parameters)
+        imu = ImuSensor(fmu_path("Imu"), imu_seed, imu_parameters)
         try:
             ctl = ImuLoopController(Firmware(lib, imu.dt, imu.mount, imu.gyro_lag), imu, signals)
             log = PeriodLog(ctl)
