@@ -9,6 +9,7 @@ import os
 import sys
 
 from ..errors import report_error
+from ..figures import plot_worker
 from . import batch, console, export, model, optimise, runs, servo, traces
 
 
@@ -61,6 +62,22 @@ def main(argv: list[str] | None = None) -> int:
     where` and give status 2; Ctrl-C gives one line and 130; a closed stdout (`| head`)
     ends quietly (as Python's documentation advises for SIGPIPE); anything else is a bug
     and keeps its traceback."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if _draws_run_plots(argv):  # matplotlib imported in a worker while the command starts and swims
+        plot_worker.prestart()
+    try:
+        return _main(argv)
+    finally:
+        plot_worker.discard()
+
+
+def _draws_run_plots(argv: list[str]) -> bool:
+    """`robofish run` with its plots (a guess from the words alone: a wrong one costs a
+    worker that is discarded)."""
+    return argv[:1] == ["run"] and not {"--no-plots", "-h", "--help"} & set(argv)
+
+
+def _main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
     verb = f"robofish {args.verb}" + (f" {args.action}" if getattr(args, "action", None) else "")
     try:

@@ -67,11 +67,10 @@ def write_run_plots(out_dir: Path, t: np.ndarray, sig: dict[str, np.ndarray], ti
     return paths
 
 
-def write_rows_plots(out_dir: Path, t: np.ndarray, rows: np.ndarray, index, title: str, boundaries: list[float],
-                     marks: PhaseMarks) -> list[Path]:
-    """`write_run_plots` of a run's recorded rows (`index`: "instance.variable" -> column):
-    the pike's own joint angles with the N-CPG's command dashed beside them where the pike
-    has its own, else the command as the joint angle; the servo panel with servos."""
+def rows_signals(rows: np.ndarray, index) -> tuple[dict[str, np.ndarray], str]:
+    """The signals `write_run_plots` draws, from a run's recorded rows, and the joint angles'
+    label: the pike's own joint angles with the N-CPG's command dashed beside them where the
+    pike has its own, else the command as the joint angle; the servo panel's with servos."""
     from .servo_panel import servo_signals
     sig = {k: rows[:, index[f"pike.{k}"]] for k in ("x", "y", "com_x", "com_y", "u", "v", "power", "current_x",
                                                     "current_y")}
@@ -81,8 +80,7 @@ def write_rows_plots(out_dir: Path, t: np.ndarray, rows: np.ndarray, index, titl
     if own:
         sig["command"] = joints("ncpg.theta")
     sig.update(servo_signals(rows, index))  # none without servos
-    return write_run_plots(out_dir, t, sig, title, boundaries,
-                           theta_label="joint angle" if own else "commanded joint angle", marks=marks)
+    return sig, "joint angle" if own else "commanded joint angle"
 
 
 def signals_figure(t: np.ndarray, sig: dict[str, np.ndarray], title: str = "", boundaries=(),

@@ -1,0 +1,188 @@
+"""A run's plots drawn in a process of their own, started before the run (`prestart`), so that
+matplotlib's import and its first drawing (together about as long as a short run's plots)
+overlap the command's start-up and the simulation on the machine's other core.
+
+    prestart()                  # early: spawns `python -m robofish_cosim.figures.plot_worker`,
+                                # which imports matplotlib and draws a warm-up figure
+    ...                         # parse the scenario, build the FMUs, swim
+    paths = draw(write_run_plots, out_dir, t, sig, ...)   # in the worker, if one is waiting
+
+`draw` runs the function in the prestarted worker and returns its result (the worker's
+exception is raised again here), or in this process: with no worker waiting, one that died, a
+function the worker cannot import by its name (a test's stand-in), or `ROBOFISH_PLOT_WORKER=0`
+in the environment.  The files are the same either way (each written atomically by the
+function itself), so a caller lists what is on disk after `draw` returns.  The worker is used
+once and ends; `discard` ends one not used.
+
+The worker ignores Ctrl-C (its parent owns the terminal's interrupt: a Ctrl-C while the parent
+waits stops the worker, whose half-written file is removed as the function's own atomic write
+removes it on an error) and ends at the end of its standard input, so it cannot outlive a
+parent that died."""
+from __future__ import annotations
+
+import importlib
+import os
+import pickle
+import select
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+_PACKAGE_ROOT = Path(__file__).resolve().parents[2]  # the folder holding robofish_cosim
+_waiting: list["PlotWorker"] = []  # the prestarted worker of this process (at most one)
+
+
+class PlotWorker:
+    """A child process that imports matplotlib at once and then draws one job sent to it."""
+
+    def __init__(self):
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join([str(_PACKAGE_ROOT)] + [p for p in [env.get("PYTHONPATH")] if p])
+        self.proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, env=env, close_fds=True, bufsize=0)
+
+    def call(self, fn, *args, **kwargs):
+        """`fn(*args, **kwargs)` in the worker: its result, or its exception raised here.
+        ChildProcessError when the worker is gone before it answered."""
+        try:
+            try:
+                job = pickle.dumps((fn.__module__, fn.__qualname__, args, kwargs), pickle.HIGHEST_PROTOCOL)
+            except Exception as e:  # noqa: BLE001  (an argument that does not pickle: drawn here)
+                raise ChildProcessError(f"the plot job does not pickle ({type(e).__name__}: {e})") from e
+            try:
+                self.proc.stdin.write(job)  # (read at once by the worker's reader thread)
+                self.proc.stdin.close()
+                ok, value = pickle.loads(self._answer())
+            except (OSError, EOFError, pickle.UnpicklingError) as e:
+                raise ChildProcessError(f"the plot worker ended before it answered ({type(e).__name__})") from e
+        finally:
+            self.close()
+        if not ok:
+            raise value
+        return value
+
+    def _answer(self) -> bytes:
+        """The worker's whole answer, waited for in slices of 0.1 s, so that a Ctrl-C is
+        seen at once even when the signal reaches another thread of this process."""
+        fd, chunks = self.proc.stdout.fileno(), []
+        while True:
+            if select.select([fd], [], [], 0.1)[0]:
+                chunk = os.read(fd, 1 << 20)
+                if not chunk:
+                    return b"".join(chunks)
+                chunks.append(chunk)
+
+    def close(self) -> None:
+        """End the worker (SIGTERM, which it turns into an exception that removes a file it
+        was writing; SIGKILL if it is still there after a second) and reap it."""
+        for f in (self.proc.stdin, self.proc.stdout):
+            try:
+                f.close()
+            except OSError:
+                pass
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(1.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+        self.proc.wait()
+
+
+def prestart() -> bool:
+    """Start this process's plot worker unless one is waiting or matplotlib is already
+    imported here (then drawing here costs no import) or `ROBOFISH_PLOT_WORKER=0`; False
+    when none is waiting."""
+    if _waiting or "matplotlib.pyplot" in sys.modules or os.environ.get("ROBOFISH_PLOT_WORKER") == "0":
+        return bool(_waiting)
+    try:
+        _waiting.append(PlotWorker())
+    except OSError:
+        return False
+    return True
+
+
+def discard() -> None:
+    """End the waiting worker, if any (the command ended without plots)."""
+    while _waiting:
+        _waiting.pop().close()
+
+
+def draw(fn, *args, **kwargs):
+    """`fn(*args, **kwargs)` in the waiting worker, or here (module docstring)."""
+    if _waiting and _by_name(fn) is fn:
+        worker = _waiting.pop()
+        try:
+            return worker.call(fn, *args, **kwargs)
+        except ChildProcessError:
+            pass  # (drawn here instead)
+    return fn(*args, **kwargs)
+
+
+def _by_name(fn):
+    """What the worker finds under `fn`'s module and qualified name (None: nothing)."""
+    try:
+        return _resolve(fn.__module__, fn.__qualname__)
+    except (AttributeError, ImportError, TypeError):
+        return None
+
+
+def _resolve(module: str, qualname: str):
+    found = importlib.import_module(module)
+    for part in qualname.split("."):
+        found = getattr(found, part)
+    return found
+
+
+def _stop(signum, frame):
+    raise SystemExit(128 + signum)
+
+
+def _warm_up() -> None:
+    """What the first figure of a process pays beyond later ones: matplotlib, the font and
+    its glyph cache, a legend, Pillow's PNG writer."""
+    import io
+
+    from PIL import PngImagePlugin  # noqa: F401  (outputs.quick_png's)
+
+    from . import pyplot, run_plots  # noqa: F401
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(3, 2))
+    ax.plot([0.0, 1.0], [0.0, 1.0], label="u (forward)")
+    ax.legend(loc="upper right", fontsize=7)
+    ax.set_title("warm-up: 0123456789", fontsize=10, y=1.0)
+    ax.set_xlabel("t (s)")
+    fig.savefig(io.BytesIO(), format="rgba", dpi=120)
+    plt.close(fig)
+
+
+def _serve() -> int:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _stop)
+    answer = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
+    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # a print in a plot goes to stderr, not into the answer
+    job: list[bytes] = []
+    reader = threading.Thread(target=lambda: job.append(sys.stdin.buffer.read()), daemon=True)
+    reader.start()  # the parent's job read while matplotlib imports: its write never waits for that
+    _warm_up()
+    reader.join()
+    if not job[0]:  # (discarded)
+        return 0
+    module, name, args, kwargs = pickle.loads(job[0])
+    try:
+        result = (True, _resolve(module, name)(*args, **kwargs))
+    except Exception as e:  # noqa: BLE001  (handed to the parent, which raises it)
+        try:
+            pickle.dumps(e)
+            result = (False, e)
+        except Exception:  # noqa: BLE001
+            result = (False, RuntimeError(f"{type(e).__name__}: {e}"))
+    pickle.dump(result, answer, pickle.HIGHEST_PROTOCOL)
+    answer.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_serve())
