@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 # each set-up step says what it does and, when done, how long it took (tools/step.sh)
 STEP := bash tools/step.sh
 
-.PHONY: demo test fmus venv clean win64-gcc wine win64-tools firmware-tools
+.PHONY: demo test fmus bytecode venv clean win64-gcc wine win64-tools firmware-tools
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(STEP) 'create $(VENV)' $(PYTHON) -m venv $(VENV)
@@ -46,13 +46,19 @@ fmus: $(STAMP) win64-gcc
 	@$(STEP) 'build the FMUs' $(VENV)/bin/robofish build
 	@$(STEP) 'build the FMUs under ASan + UBSan' $(VENV)/bin/robofish build --sanitize
 
-demo: fmus
+# the project's own modules as bytecode: an editable install writes none, and where
+# PYTHONDONTWRITEBYTECODE is set (as on these machines) every command would compile them
+# again at start-up (about a third of a second of `robofish run`); stale files are ignored
+bytecode: $(STAMP)
+	@$(PY) -m compileall -q robofish_cosim agents fmu_build studies > /dev/null
+
+demo: fmus bytecode
 	$(VENV)/bin/robofish plot cpg --out out/demo
 	$(VENV)/bin/robofish run scenarios/calm.toml --out out/demo
 
 # two pytest-xdist workers (the machines have 2 cores), each test file on one worker so that
 # its module fixtures are built once; the FMUs are built above, before the workers start
-test: wine firmware-tools fmus
+test: wine firmware-tools fmus bytecode
 	$(PY) -m pytest -q -n 2 --dist loadfile
 
 clean:

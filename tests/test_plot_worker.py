@@ -52,74 +52,89 @@ def jobs_importable(monkeypatch):
     sys.path.remove(str(HERE))
 
 
-def test_the_worker_draws_the_pixels_drawn_here(tmp_path):
+@pytest.fixture
+def waiting(monkeypatch):
+    """This process's waiting worker list, emptied after the test."""
+    monkeypatch.setattr(plot_worker, "_waiting", [])
+    yield plot_worker._waiting
+    plot_worker.discard()
+
+
+def test_the_worker_draws_the_pixels_drawn_here(tmp_path, waiting):
     t, sig = _signals()
     marks = phase_marks({"disturbances": [{"type": "uniform", "start": 1.0, "end": 2.0, "ramp": 0.2, "speed": 0.1,
                                            "direction_deg": 90.0}]})
     (tmp_path / "here").mkdir()
     (tmp_path / "there").mkdir()
     here = write_run_plots(tmp_path / "here", t, sig, "calm", [0.5], marks=marks)
-    worker = plot_worker.PlotWorker()
-    there = worker.call(write_run_plots, tmp_path / "there", t, sig, "calm", [0.5], marks=marks)
-    assert worker.proc.returncode is not None  # used once, ended, reaped
+    waiting.append(worker := plot_worker.PlotWorker())
+    there = write_run_plots(tmp_path / "there", t, sig, "calm", [0.5], marks=marks)  # (side by side in it)
+    assert waiting == [] and worker.proc.returncode == 0  # used once, ended, reaped
     assert [p.name for p in there] == [p.name for p in here] == ["trajectory.png", "signals.png"]
+    assert all(p.parent == tmp_path / "there" for p in there)
     for a, b in zip(here, there):
         assert np.array_equal(_pixels(a), _pixels(b)), a.name
 
 
-def test_the_workers_error_is_raised_here_as_it_would_be_here(tmp_path):
+def test_the_workers_errors_are_raised_here_in_order(tmp_path, jobs_importable):
+    import plot_jobs
     t, sig = _signals(50)
     blocked = tmp_path / "a file"
     blocked.write_text("not a folder\n")
     with pytest.raises(OSError) as here:
         write_run_plots(blocked, t, sig, "calm")
-    with pytest.raises(OSError) as there:
-        plot_worker.PlotWorker().call(write_run_plots, blocked, t, sig, "calm")
-    assert (type(there.value), there.value.errno) == (type(here.value), here.value.errno)
-    assert str(blocked) in str(there.value) and str(blocked) in str(here.value)
+    outcomes = plot_worker.PlotWorker().call_all([(write_run_plots, (blocked, t, sig, "calm")),
+                                                  (plot_jobs.process_id, ())])
+    (ok, there), (ok2, pid) = outcomes
+    assert not ok and (type(there), there.errno) == (type(here.value), here.value.errno)
+    assert str(blocked) in str(there) and str(blocked) in str(here.value)
+    assert ok2 and pid != os.getpid()  # the second call ran anyway, in a process of its own
 
 
-def test_a_dead_worker_or_a_stand_in_is_drawn_here(tmp_path, monkeypatch, jobs_importable):
+def test_a_dead_worker_or_a_stand_in_is_drawn_here(waiting, jobs_importable):
     import plot_jobs
-    monkeypatch.setattr(plot_worker, "_waiting", [])
-    worker = plot_worker.PlotWorker()
-    plot_worker._waiting.append(worker)
-    assert plot_worker.draw(plot_jobs.process_id) != os.getpid()  # (the worker's)
-    assert plot_worker._waiting == [] and worker.proc.returncode is not None
+    waiting.append(worker := plot_worker.PlotWorker())
+    first, second = plot_worker.draw_all([(plot_jobs.process_id, ()), (plot_jobs.process_id, ())])
+    assert os.getpid() != first != second != os.getpid()  # the worker's, and its child's
+    assert waiting == [] and worker.proc.returncode == 0
 
-    dead = plot_worker.PlotWorker()
+    waiting.append(dead := plot_worker.PlotWorker())
     dead.proc.kill()
     dead.proc.wait()
-    plot_worker._waiting.append(dead)
-    assert plot_worker.draw(plot_jobs.process_id) == os.getpid()
+    assert plot_worker.draw_all([(plot_jobs.process_id, ())]) == [os.getpid()]
 
     def stand_in():  # a test's replacement, not importable by its name: never sent
         return os.getpid()
-    plot_worker._waiting.append(spare := plot_worker.PlotWorker())
-    assert plot_worker.draw(stand_in) == os.getpid()
-    assert plot_worker._waiting == [spare]  # (left waiting for a job it can take)
+    waiting.append(spare := plot_worker.PlotWorker())
+    assert plot_worker.draw_all([(plot_jobs.process_id, ()), (stand_in, ())]) == [os.getpid()] * 2
+    assert waiting == [spare]  # (left waiting for a job it can take)
     plot_worker.discard()
-    assert plot_worker._waiting == [] and spare.proc.returncode is not None
+    assert waiting == [] and spare.proc.returncode is not None
 
 
 def test_ctrl_c_while_the_worker_writes_leaves_no_half_file(tmp_path, jobs_importable):
+    """Ctrl-C while the worker and its child each write a file: both stopped at once, both
+    temporary files removed, nothing renamed into place."""
     import plot_jobs
-    target = tmp_path / "slow.png"
     worker = plot_worker.PlotWorker()
     main = threading.get_ident()
 
-    def press_ctrl_c_once_it_writes():
+    def press_ctrl_c_once_both_write():
         deadline = time.monotonic() + 60
-        while not any(p.name != "slow.png" for p in tmp_path.iterdir()) and time.monotonic() < deadline:
+        while len(list(tmp_path.iterdir())) < 2 and time.monotonic() < deadline:
             time.sleep(0.02)
         signal.pthread_kill(main, signal.SIGINT)  # Ctrl-C, to the thread that waits
-    threading.Thread(target=press_ctrl_c_once_it_writes, daemon=True).start()
+    threading.Thread(target=press_ctrl_c_once_both_write, daemon=True).start()
     t0 = time.monotonic()
     with pytest.raises(KeyboardInterrupt):
-        worker.call(plot_jobs.write_slowly, str(target), 30.0)
+        worker.call_all([(plot_jobs.write_slowly, (str(tmp_path / "a.png"), 30.0)),
+                         (plot_jobs.write_slowly, (str(tmp_path / "b.png"), 30.0))])
     assert time.monotonic() - t0 < 25  # stopped, not waited for
     assert worker.proc.returncode is not None
-    assert list(tmp_path.iterdir()) == []  # its temporary file removed, nothing renamed into place
+    deadline = time.monotonic() + 5  # (the child's exit follows its parent's by a moment)
+    while list(tmp_path.iterdir()) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_robofish_run_draws_its_plots_in_the_worker(tmp_path):

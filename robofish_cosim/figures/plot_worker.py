@@ -5,19 +5,21 @@ overlap the command's start-up and the simulation on the machine's other core.
     prestart()                  # early: spawns `python -m robofish_cosim.figures.plot_worker`,
                                 # which imports matplotlib and draws a warm-up figure
     ...                         # parse the scenario, build the FMUs, swim
-    paths = draw(write_run_plots, out_dir, t, sig, ...)   # in the worker, if one is waiting
+    paths = draw_all([(write_trajectory_plot, args), (write_signals_plot, args)])
 
-`draw` runs the function in the prestarted worker and returns its result (the worker's
-exception is raised again here), or in this process: with no worker waiting, one that died, a
-function the worker cannot import by its name (a test's stand-in), or `ROBOFISH_PLOT_WORKER=0`
-in the environment.  The files are the same either way (each written atomically by the
-function itself), so a caller lists what is on disk after `draw` returns.  The worker is used
-once and ends; `discard` ends one not used.
+`draw_all` runs the calls in the prestarted worker, side by side (the worker forks one child
+per call after the first, each starting from the warmed-up matplotlib), and returns their
+results in order (the first call's exception, in order, is raised again here); or it runs them
+here, one after the other: with no worker waiting, one that died, a function the worker cannot
+import by its name (a test's stand-in), or `ROBOFISH_PLOT_WORKER=0` in the environment.  The
+files are the same either way (each written atomically by the function itself), so a caller
+lists what is on disk after `draw_all` returns.  A worker is used once and ends; `discard` ends
+one not used.
 
 The worker ignores Ctrl-C (its parent owns the terminal's interrupt: a Ctrl-C while the parent
-waits stops the worker, whose half-written file is removed as the function's own atomic write
-removes it on an error) and ends at the end of its standard input, so it cannot outlive a
-parent that died."""
+waits stops the worker and its children, whose half-written files are removed as the
+functions' own atomic writes remove them on an error) and ends at the end of its standard
+input, so it cannot outlive a parent that died before sending it a job."""
 from __future__ import annotations
 
 import importlib
@@ -43,40 +45,34 @@ class PlotWorker:
         self.proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, env=env, close_fds=True, bufsize=0)
 
-    def call(self, fn, *args, **kwargs):
-        """`fn(*args, **kwargs)` in the worker: its result, or its exception raised here.
-        ChildProcessError when the worker is gone before it answered."""
+    def call_all(self, calls: list[tuple]) -> list[tuple[bool, object] | None]:
+        """Each (fn, args[, kwargs]) of `calls` run in the worker: per call (True, result),
+        (False, exception) or None (its process ended before it answered).
+        ChildProcessError when the job could not be sent or the worker answered nothing."""
         try:
             try:
-                job = pickle.dumps((fn.__module__, fn.__qualname__, args, kwargs), pickle.HIGHEST_PROTOCOL)
+                job = pickle.dumps([(c[0].__module__, c[0].__qualname__, *c[1:]) for c in calls],
+                                   pickle.HIGHEST_PROTOCOL)
             except Exception as e:  # noqa: BLE001  (an argument that does not pickle: drawn here)
                 raise ChildProcessError(f"the plot job does not pickle ({type(e).__name__}: {e})") from e
             try:
                 self.proc.stdin.write(job)  # (read at once by the worker's reader thread)
                 self.proc.stdin.close()
-                ok, value = pickle.loads(self._answer())
+                return pickle.loads(self._answer())
             except (OSError, EOFError, pickle.UnpicklingError) as e:
                 raise ChildProcessError(f"the plot worker ended before it answered ({type(e).__name__})") from e
         finally:
             self.close()
-        if not ok:
-            raise value
-        return value
 
     def _answer(self) -> bytes:
         """The worker's whole answer, waited for in slices of 0.1 s, so that a Ctrl-C is
         seen at once even when the signal reaches another thread of this process."""
-        fd, chunks = self.proc.stdout.fileno(), []
-        while True:
-            if select.select([fd], [], [], 0.1)[0]:
-                chunk = os.read(fd, 1 << 20)
-                if not chunk:
-                    return b"".join(chunks)
-                chunks.append(chunk)
+        return _read_all(self.proc.stdout.fileno(), 0.1)
 
     def close(self) -> None:
         """End the worker (SIGTERM, which it turns into an exception that removes a file it
-        was writing; SIGKILL if it is still there after a second) and reap it."""
+        was writing and ends its children; SIGKILL if it is still there after two seconds)
+        and reap it."""
         for f in (self.proc.stdin, self.proc.stdout):
             try:
                 f.close()
@@ -85,7 +81,7 @@ class PlotWorker:
         if self.proc.poll() is None:
             self.proc.terminate()
             try:
-                self.proc.wait(1.0)
+                self.proc.wait(2.0)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
         self.proc.wait()
@@ -110,15 +106,24 @@ def discard() -> None:
         _waiting.pop().close()
 
 
-def draw(fn, *args, **kwargs):
-    """`fn(*args, **kwargs)` in the waiting worker, or here (module docstring)."""
-    if _waiting and _by_name(fn) is fn:
-        worker = _waiting.pop()
+def draw_all(calls: list[tuple]) -> list:
+    """The results of the calls (fn, args[, kwargs]), in the waiting worker side by side, or
+    here (module docstring)."""
+    outcomes: list = [None] * len(calls)
+    if _waiting and all(_by_name(c[0]) is c[0] for c in calls):
         try:
-            return worker.call(fn, *args, **kwargs)
+            outcomes = _waiting.pop().call_all(calls)
         except ChildProcessError:
             pass  # (drawn here instead)
-    return fn(*args, **kwargs)
+    results = []
+    for call, outcome in zip(calls, outcomes):
+        if outcome is None:  # here
+            results.append(call[0](*call[1], **(call[2] if len(call) > 2 else {})))
+        elif outcome[0]:
+            results.append(outcome[1])
+        else:
+            raise outcome[1]
+    return results
 
 
 def _by_name(fn):
@@ -136,6 +141,16 @@ def _resolve(module: str, qualname: str):
     return found
 
 
+def _read_all(fd: int, slice_seconds: float | None = None) -> bytes:
+    chunks = []
+    while True:
+        if slice_seconds is None or select.select([fd], [], [], slice_seconds)[0]:
+            chunk = os.read(fd, 1 << 20)
+            if not chunk:
+                return b"".join(chunks)
+            chunks.append(chunk)
+
+
 def _stop(signum, frame):
     raise SystemExit(128 + signum)
 
@@ -147,7 +162,7 @@ def _warm_up() -> None:
 
     from PIL import PngImagePlugin  # noqa: F401  (outputs.quick_png's)
 
-    from . import pyplot, run_plots  # noqa: F401
+    from . import pyplot
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(3, 2))
     ax.plot([0.0, 1.0], [0.0, 1.0], label="u (forward)")
@@ -156,6 +171,52 @@ def _warm_up() -> None:
     ax.set_xlabel("t (s)")
     fig.savefig(io.BytesIO(), format="rgba", dpi=120)
     plt.close(fig)
+
+
+def _outcome(call: tuple) -> tuple[bool, object]:
+    module, name, args, *kwargs = call
+    try:
+        return True, _resolve(module, name)(*args, **(kwargs[0] if kwargs else {}))
+    except Exception as e:  # noqa: BLE001  (handed to the parent, which raises it)
+        try:
+            pickle.dumps(e)
+            return False, e
+        except Exception:  # noqa: BLE001
+            return False, RuntimeError(f"{type(e).__name__}: {e}")
+
+
+def _side_by_side(calls: list[tuple]) -> list:
+    """Each call's outcome, calls[1:] each in a forked child, calls[0] here; the children
+    are ended (SIGTERM) and reaped whatever happens here."""
+    children = []
+    try:
+        for call in calls[1:]:
+            r, w = os.pipe()
+            pid = os.fork()
+            if pid == 0:  # the child: one call, its outcome on the pipe, and out
+                status = 1
+                try:
+                    os.close(r)
+                    with os.fdopen(w, "wb") as f:
+                        f.write(pickle.dumps(_outcome(call), pickle.HIGHEST_PROTOCOL))
+                    status = 0
+                finally:
+                    os._exit(status)
+            os.close(w)
+            children.append((pid, r))
+        outcomes = [_outcome(calls[0])]
+        for pid, r in children:
+            data = _read_all(r)
+            outcomes.append(pickle.loads(data) if data else None)
+        return outcomes
+    finally:
+        for pid, r in children:
+            try:
+                os.kill(pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+            os.waitpid(pid, 0)
+            os.close(r)
 
 
 def _serve() -> int:
@@ -170,16 +231,8 @@ def _serve() -> int:
     reader.join()
     if not job[0]:  # (discarded)
         return 0
-    module, name, args, kwargs = pickle.loads(job[0])
-    try:
-        result = (True, _resolve(module, name)(*args, **kwargs))
-    except Exception as e:  # noqa: BLE001  (handed to the parent, which raises it)
-        try:
-            pickle.dumps(e)
-            result = (False, e)
-        except Exception:  # noqa: BLE001
-            result = (False, RuntimeError(f"{type(e).__name__}: {e}"))
-    pickle.dump(result, answer, pickle.HIGHEST_PROTOCOL)
+    outcomes = _side_by_side(pickle.loads(job[0]))
+    answer.write(pickle.dumps(outcomes, pickle.HIGHEST_PROTOCOL))
     answer.close()
     return 0
 

@@ -43,11 +43,18 @@ def write_run_plots(out_dir: Path, t: np.ndarray, sig: dict[str, np.ndarray], ti
     optionally command (n x 4: the N-CPG's commanded angles, drawn dashed beside them, so that a
     servo's tracking error shows), com_x, com_y, and (a run with servos) saturation, thermal_load,
     electrical_power (each n x 4: the servo panel).  `marks`: the run's events, labelled
-    (`phase_marks`); `boundaries`: more times with an unlabelled line."""
-    plt = _plt()
+    (`phase_marks`); `boundaries`: more times with an unlabelled line.  The two are drawn side by
+    side in the prestarted plot worker where one waits (`plot_worker`), else here."""
+    from . import plot_worker
     out_dir = Path(out_dir)
-    paths = []
+    return plot_worker.draw_all([(write_trajectory_plot, (out_dir, sig, title)),
+                                 (write_signals_plot, (out_dir, t, sig, title, boundaries, first_period, theta_label,
+                                                       marks))])
 
+
+def write_trajectory_plot(out_dir: Path, sig: dict[str, np.ndarray], title: str) -> Path:
+    """trajectory.png (`write_run_plots`)."""
+    plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     ax.plot(sig["x"], sig["y"], lw=1.0, label="head")
     if "com_x" in sig:
@@ -59,12 +66,17 @@ def write_run_plots(out_dir: Path, t: np.ndarray, sig: dict[str, np.ndarray], ti
     ax.set_title(f"{title}: trajectory", y=1.0)  # (y given: no search for room above the axes)
     ax.legend(loc="best", fontsize=8)
     fixed_margins(fig, left=0.75, right=0.2, bottom=0.55, top=0.35)
-    paths.append(write_figure(fig, out_dir / "trajectory.png", dpi=120, tight=False, quick=True))
+    return write_figure(fig, Path(out_dir) / "trajectory.png", dpi=120, tight=False, quick=True)
+
+
+def write_signals_plot(out_dir: Path, t: np.ndarray, sig: dict[str, np.ndarray], title: str, boundaries=(),
+                       first_period: float = 1.0, theta_label: str = "joint angle",
+                       marks: PhaseMarks = PhaseMarks()) -> Path:
+    """signals.png (`write_run_plots`, `signals_figure`)."""
     fig = signals_figure(t, sig, title, boundaries, first_period, theta_label, marks)
     titled = any(a.get_title(loc) for a in fig.axes[1:] for loc in ("left", "center", "right"))  # the servo panel's
     fixed_margins(fig, left=1.0, right=0.15, bottom=0.5, top=0.3 + (0.2 if marks else 0.0), gap=0.3 if titled else 0.12)
-    paths.append(write_figure(fig, out_dir / "signals.png", dpi=120, tight=False, quick=True))
-    return paths
+    return write_figure(fig, Path(out_dir) / "signals.png", dpi=120, tight=False, quick=True)
 
 
 def rows_signals(rows: np.ndarray, index) -> tuple[dict[str, np.ndarray], str]:

@@ -333,14 +333,12 @@ class _Run:
         if plots and len(t) > 2:
             try:
                 with sigint.interruptible(sigint.count + 1):  # one more Ctrl-C skips the plots
-                    from ...figures import plot_worker
                     from ...figures.phase_marks import phase_marks
                     from ...figures.run_plots import rows_signals, write_run_plots
                     sig, theta_label = rows_signals(rows, system.master.signal_index)
-                    plot_worker.draw(write_run_plots, out, t, sig, sc.name,  # (in the prestarted worker, if any)
-                                     sc.disturbances.phase_boundaries(sc.duration)
-                                     + [c.time for c in sc.schedule if c.time > 0],
-                                     theta_label=theta_label, marks=phase_marks(sc.settings()))
+                    write_run_plots(out, t, sig, sc.name, sc.disturbances.phase_boundaries(sc.duration)
+                                    + [c.time for c in sc.schedule if c.time > 0], theta_label=theta_label,
+                                    marks=phase_marks(sc.settings()))
             except BaseException as e:  # recorded in the status and raised again at the end
                 outcome.failed("writing the plots", e)
             files += [p for p in (out / "trajectory.png", out / "signals.png") if p.exists()]
