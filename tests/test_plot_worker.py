@@ -69,7 +69,8 @@ def test_the_worker_draws_the_pixels_drawn_here(tmp_path, waiting):
     here = write_run_plots(tmp_path / "here", t, sig, "calm", [0.5], marks=marks)
     waiting.append(worker := plot_worker.PlotWorker())
     there = write_run_plots(tmp_path / "there", t, sig, "calm", [0.5], marks=marks)  # (side by side in it)
-    assert waiting == [] and worker.proc.returncode == 0  # used once, ended, reaped
+    plot_worker.discard()
+    assert waiting == [] and worker.proc.returncode == 0  # used once, ended by itself, reaped
     assert [p.name for p in there] == [p.name for p in here] == ["trajectory.png", "signals.png"]
     assert all(p.parent == tmp_path / "there" for p in there)
     for a, b in zip(here, there):
@@ -96,6 +97,7 @@ def test_a_dead_worker_or_a_stand_in_is_drawn_here(waiting, jobs_importable):
     waiting.append(worker := plot_worker.PlotWorker())
     first, second = plot_worker.draw_all([(plot_jobs.process_id, ()), (plot_jobs.process_id, ())])
     assert os.getpid() != first != second != os.getpid()  # the worker's, and its child's
+    plot_worker.discard()
     assert waiting == [] and worker.proc.returncode == 0
 
     waiting.append(dead := plot_worker.PlotWorker())

@@ -22,6 +22,7 @@ functions' own atomic writes remove them on an error) and ends at the end of its
 input, so it cannot outlive a parent that died before sending it a job."""
 from __future__ import annotations
 
+import atexit
 import importlib
 import os
 import pickle
@@ -34,12 +35,14 @@ from pathlib import Path
 
 _PACKAGE_ROOT = Path(__file__).resolve().parents[2]  # the folder holding robofish_cosim
 _waiting: list["PlotWorker"] = []  # the prestarted worker of this process (at most one)
+_ended: list["PlotWorker"] = []  # workers that answered, ending by themselves, to be reaped
 
 
 class PlotWorker:
     """A child process that imports matplotlib at once and then draws one job sent to it."""
 
     def __init__(self):
+        self._ending = False
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join([str(_PACKAGE_ROOT)] + [p for p in [env.get("PYTHONPATH")] if p])
         self.proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
@@ -58,7 +61,9 @@ class PlotWorker:
             try:
                 self.proc.stdin.write(job)  # (read at once by the worker's reader thread)
                 self.proc.stdin.close()
-                return pickle.loads(self._answer())
+                answer = self._answer()
+                self._ending = True  # (it has answered: let it end by itself)
+                return pickle.loads(answer)
             except (OSError, EOFError, pickle.UnpicklingError) as e:
                 raise ChildProcessError(f"the plot worker ended before it answered ({type(e).__name__})") from e
         finally:
@@ -71,13 +76,16 @@ class PlotWorker:
 
     def close(self) -> None:
         """End the worker (SIGTERM, which it turns into an exception that removes a file it
-        was writing and ends its children; SIGKILL if it is still there after two seconds)
-        and reap it."""
+        was writing and ends its children; SIGKILL if it is still there after two seconds) and
+        reap it; one that has answered ends by itself and is reaped by `discard`."""
         for f in (self.proc.stdin, self.proc.stdout):
             try:
                 f.close()
             except OSError:
                 pass
+        if self._ending and self.proc.poll() is None:  # (reaped by `discard`, not waited for here)
+            _ended.append(self)
+            return
         if self.proc.poll() is None:
             self.proc.terminate()
             try:
@@ -97,13 +105,23 @@ def prestart() -> bool:
         _waiting.append(PlotWorker())
     except OSError:
         return False
+    atexit.register(discard)
     return True
 
 
 def discard() -> None:
-    """End the waiting worker, if any (the command ended without plots)."""
+    """End the waiting worker, if any (the command ended without plots), and reap those that
+    answered."""
     while _waiting:
         _waiting.pop().close()
+    while _ended:
+        worker = _ended.pop()
+        worker._ending = False
+        try:
+            worker.proc.wait(2.0)
+        except subprocess.TimeoutExpired:
+            pass
+        worker.close()
 
 
 def draw_all(calls: list[tuple]) -> list:
@@ -234,7 +252,8 @@ def _serve() -> int:
     outcomes = _side_by_side(pickle.loads(job[0]))
     answer.write(pickle.dumps(outcomes, pickle.HIGHEST_PROTOCOL))
     answer.close()
-    return 0
+    sys.stderr.flush()
+    os._exit(0)  # (nothing left to tear down: the parent does not wait for matplotlib's)
 
 
 if __name__ == "__main__":
