@@ -155,3 +155,20 @@ def test_robofish_run_draws_its_plots_in_the_worker(tmp_path):
         assert summary["status"] == "complete" and set(summary["files"]) == {"trajectory.png", "signals.png"}
     for name in summary["files"]:
         assert np.array_equal(_pixels(tmp_path / "here" / name), _pixels(tmp_path / "worker" / name)), name
+
+
+def test_robofish_sweep_draws_its_plots_in_the_worker(tmp_path):
+    """A sweep's plots too: drawn in the worker, the command's process without matplotlib."""
+    (tmp_path / "s.toml").write_text(
+        f'name = "s"\nscenario = {str(SCENARIO_DIR / "calm.toml")!r}\nmethod = "grid"\n[set]\nduration = 1.0\n'
+        '[[axis]]\nkey = "cpg.frequency"\nrange = [0.8, 1.2]\nsteps = 3\n')
+    out = tmp_path / "out"
+    script = ("import sys; from robofish_cosim.cli import main; "
+              f"rc = main(['sweep', {str(tmp_path / 's.toml')!r}, '--quiet', '--out', {str(out)!r}]); "
+              "print(rc, 'matplotlib.pyplot' in sys.modules)")
+    res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300,
+                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert res.stdout.split()[-2:] == ["0", "False"], res.stderr
+    state = json.loads((out / "sweep.json").read_text())
+    plots = [f for f in state["files"] if f.endswith(".png")]
+    assert plots and all((out / f).stat().st_size > 1000 for f in plots)

@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     ends quietly (as Python's documentation advises for SIGPIPE); anything else is a bug
     and keeps its traceback."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    if _draws_run_plots(argv):  # matplotlib imported in a worker while the command starts and swims
+    if _draws_plots(argv):  # matplotlib imported in a worker while the command starts and swims
         plot_worker.prestart()
     try:
         return _main(argv)
@@ -71,10 +71,10 @@ def main(argv: list[str] | None = None) -> int:
         plot_worker.discard()
 
 
-def _draws_run_plots(argv: list[str]) -> bool:
-    """`robofish run` with its plots (a guess from the words alone: a wrong one costs a
-    worker that is discarded)."""
-    return argv[:1] == ["run"] and not {"--no-plots", "-h", "--help"} & set(argv)
+def _draws_plots(argv: list[str]) -> bool:
+    """`robofish run` or `sweep` with its plots (a guess from the words alone: a wrong one
+    costs a worker that is discarded)."""
+    return argv[:1] in (["run"], ["sweep"]) and not {"--no-plots", "-h", "--help"} & set(argv)
 
 
 def _main(argv: list[str]) -> int:

@@ -384,8 +384,9 @@ def run_sweep(sweep: Sweep | str | Path, out_dir: str | Path, executor: Executor
             cols, rows = runner.table_rows()  # (once: the table, the plots and sweep.json's columns)
             files = [runner.write_table((cols, rows))]
             if plots:
+                from ...figures import plot_worker
                 from ...figures.sweep_plots import write_sweep_plots
-                files += write_sweep_plots(sw, cols, rows, out)
+                files += plot_worker.draw_all([(write_sweep_plots, (sw, cols, rows, out))])[0]  # (the prestarted worker's)
             recs = [runner.records[p.id] for p in sw.points if p.id in runner.records]
             state.update(status=status, wall_time=time.perf_counter() - wall0,
                          complete=sum(r["status"] == "complete" for r in recs),
