@@ -105,7 +105,6 @@ def prestart() -> bool:
         _waiting.append(PlotWorker())
     except OSError:
         return False
-    atexit.register(discard)
     return True
 
 
@@ -142,6 +141,9 @@ def draw_all(calls: list[tuple]) -> list:
         else:
             raise outcome[1]
     return results
+
+
+atexit.register(lambda: discard())  # (a process that prestarted and never drew or discarded)
 
 
 def _by_name(fn):
@@ -206,6 +208,8 @@ def _outcome(call: tuple) -> tuple[bool, object]:
 def _side_by_side(calls: list[tuple]) -> list:
     """Each call's outcome, calls[1:] each in a forked child, calls[0] here; the children
     are ended (SIGTERM) and reaped whatever happens here."""
+    if not hasattr(os, "fork"):  # (one after the other)
+        return [_outcome(call) for call in calls]
     children = []
     try:
         for call in calls[1:]:
