@@ -3,19 +3,22 @@
 `--repeat` times, each in fresh processes that import their own tree's `robofish_cosim`:
 
 (1) `robofish run scenarios/calm.toml --duration 4 --out DIR --quiet` (the default, bounded
-    configuration: servos in the loop), with its plots and with `--no-plots`: the run's own
-    time (summary.json's `wall_time`, "in-run"), the process's wall and CPU time.
+    configuration: servos in the loop), with its plots, with them drawn in the command's own
+    process (`ROBOFISH_PLOT_WORKER=0`, this tree only) and with `--no-plots`: the run's own
+    time (summary.json's `wall_time`, "in-run"), the process's wall and CPU time (with its
+    children's: the plot worker's).
 (2) a 64-point sweep of 3 s points (calm water, 8 frequencies x 8 tail amplitudes, serial in
     one process), in the bounded and the paper configuration: wall and CPU time per point
     (the whole `run_sweep` over 64, each sweep starting without a built system, as a
     worker's first sweep does; the best of 3 sweeps in each process).
 The machine is shared: the tables give the best of the turns (the run least disturbed by other
-jobs) with the median beside it, and the ratio of the bests.
+jobs) with the median beside it, and the ratio of the bests.  Both trees' modules are compiled
+to bytecode first (as `make` does), so that the comparison is of the code.
 (3) the floor: `Master.step` for a point's 300 steps on a reused system (CPU, best of 20,
     this tree), what a point computes.
 
     git worktree add /work/scratch/base 283d824 && cp -r fmus /work/scratch/base/   # (then touch them)
-    python bench/short_runs.py --before /work/scratch/base [--repeat 5]
+    python bench/short_runs.py --before /work/scratch/base [--repeat 5] [--only runs|sweeps]
 """
 from __future__ import annotations
 
@@ -42,12 +45,19 @@ def _env(tree: Path) -> dict:
     return {**os.environ, "PYTHONPATH": str(tree), "PYTHONWARNINGS": "ignore"}
 
 
-def one_run(tree: Path, out: Path, plots: bool) -> dict:
-    """`robofish run` of `tree` in a fresh process: in-run, process wall and CPU (s)."""
+RUN_MODES = {"plots": "plots (the default)", "in-process": "plots, `ROBOFISH_PLOT_WORKER=0` (drawn in the command's process)",
+             "no-plots": "`--no-plots`"}
+
+
+def one_run(tree: Path, out: Path, mode: str) -> dict:
+    """`robofish run` of `tree` in a fresh process (`mode`: a key of RUN_MODES): in-run,
+    process wall and CPU (s; the CPU of the process and its children: the plot worker's too)."""
+    plots = mode != "no-plots"
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "robofish_cosim.cli", *RUN, "--out", str(out)]
-                   + ([] if plots else ["--no-plots"]), cwd=tree, env=_env(tree), check=True,
+                   + ([] if plots else ["--no-plots"]), cwd=tree,
+                   env={**_env(tree), **({"ROBOFISH_PLOT_WORKER": "0"} if mode == "in-process" else {})}, check=True,
                    stdout=subprocess.DEVNULL)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -112,6 +122,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--before", type=Path, required=False, help="the older checkout (with its fmus/ built)")
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--only", choices=["runs", "sweeps"], default=None, help="measure one of the two")
     ap.add_argument("--sweep-child", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.sweep_child:
@@ -120,48 +131,53 @@ def main() -> None:
     if args.before is None:
         ap.error("--before DIR is required")
     trees = {"before": args.before.resolve(), "after": ROOT}
+    for tree in trees.values():  # (as `make` does: the comparison is of the code, not of bytecode caches)
+        subprocess.run([sys.executable, "-m", "compileall", "-q", str(tree / "robofish_cosim")], check=True,
+                       stdout=subprocess.DEVNULL)
     print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
           f"load average before: {os.getloadavg()}; before = {trees['before']}, after = {ROOT}")
-    runs = {(t, p): [] for t in trees for p in (True, False)}
-    sweeps = {(t, c): [] for t in trees for c in ("bounded", "paper")}
+    runs = {(t, m): [] for t in trees for m in RUN_MODES if args.only != "sweeps"
+            and (m != "in-process" or t == "after")}
+    sweeps = {(t, c): [] for t in trees for c in ("bounded", "paper") if args.only != "runs"}
     with tempfile.TemporaryDirectory() as d:
         for i in range(args.repeat):  # the variants take turns
-            for (t, p), rs in runs.items():
-                rs.append(one_run(trees[t], Path(d) / f"{t}{p}{i}", p))
+            for (t, m), rs in runs.items():
+                rs.append(one_run(trees[t], Path(d) / f"{t}{m}{i}", m))
             for (t, c), rs in sweeps.items():
                 rs.append(sweep_points(trees[t], c))
             print(f"turn {i + 1} of {args.repeat} done, load average {os.getloadavg()}", file=sys.stderr)
-    floors = {c: stepping_floor(c) for c in ("bounded", "paper")}
+    floors = {c: stepping_floor(c) for c in ("bounded", "paper")} if sweeps else {}
     print(f"load average after: {os.getloadavg()}")
 
     med = statistics.median
-    print(f"\n`robofish run scenarios/calm.toml --duration 4 --quiet` (bounded configuration, servos), a fresh "
-          f"process each, {args.repeat} each: the best (the least disturbed by other jobs) and the median; "
-          f"before / after of the best:\n")
-    print("| variant | in-run (summary wall_time), s: best / median | before / after | process wall, s | "
-          "before / after | process CPU, s | before / after |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
-    for p in (True, False):
-        ref = {k: min(r[k] for r in runs[("before", p)]) for k in ("in_run", "process", "cpu")}
-        for t in trees:
-            rs = runs[(t, p)]
-            cells = []
-            for k in ("in_run", "process", "cpu"):
-                best = min(r[k] for r in rs)
-                cells += [f"{best:.3f} / {med(r[k] for r in rs):.3f}", f"{ref[k] / best:.2f}"]
-            print(f"| {t}, {'plots (the default)' if p else '--no-plots'} | " + " | ".join(cells) + " |")
-    print(f"\nA 64-point sweep of 3 s points, serial, per point: in each of {args.repeat} processes the best of 3 "
-          f"sweeps; over the processes the best and the median; before / after of the best:\n")
-    print("| configuration | variant | CPU per point, ms: best / median | before / after | wall per point, ms: "
-          "best / median | the 300 steps alone (CPU, best of 20), ms |")
-    print("|---|---|---:|---:|---:|---:|")
-    for c in ("bounded", "paper"):
+    if runs:
+        print(f"\n`robofish run scenarios/calm.toml --duration 4 --quiet` (bounded configuration, servos), a fresh "
+              f"process each, {args.repeat} each: the best (the least disturbed by other jobs) and the median; "
+              f"before / after of the best (against before with its plots for the plot variants):\n")
+        print("| variant | in-run (summary wall_time), s: best / median | before / after | process wall, s | "
+              "before / after | process CPU, s | before / after |")
+        print("|---|---:|---:|---:|---:|---:|---:|")
+    for (t, m), rs in runs.items():
+        base = runs[("before", "no-plots" if m == "no-plots" else "plots")]
+        cells = []
+        for k in ("in_run", "process", "cpu"):
+            best = min(r[k] for r in rs)
+            cells += [f"{best:.3f} / {med(r[k] for r in rs):.3f}", f"{min(r[k] for r in base) / best:.2f}"]
+        print(f"| {t}, {RUN_MODES[m]} | " + " | ".join(cells) + " |")
+    if sweeps:
+        print(f"\nA 64-point sweep of 3 s points, serial, per point: in each of {args.repeat} processes the best of 3 "
+              f"sweeps; over the processes the best and the median; before / after of the best:\n")
+        print("| configuration | variant | CPU per point, ms: best / median | before / after | wall per point, ms: "
+              "best / median | the 300 steps alone (CPU, best of 20), ms |")
+        print("|---|---|---:|---:|---:|---:|")
+    for c in ("bounded", "paper") if sweeps else ():
         ref = min(x["cpu"] for x in sweeps[("before", c)])
         for t in trees:
             rs = sweeps[(t, c)]
             cpu = min(x["cpu"] for x in rs)
             print(f"| {c} | {t} | {cpu:.2f} / {med(x['cpu'] for x in rs):.2f} | {ref / cpu:.2f} | "
                   f"{min(x['wall'] for x in rs):.2f} / {med(x['wall'] for x in rs):.2f} | {floors[c]:.2f} |")
+
 
 if __name__ == "__main__":
     main()
