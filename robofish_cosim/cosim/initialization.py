@@ -3,6 +3,8 @@ external start values, the FMUs initialized in connection order, the outputs at 
 """
 from __future__ import annotations
 
+import numpy as np
+
 from .plan import split_ref
 
 
@@ -21,8 +23,11 @@ class Initialization:
         """
         lo = self.layout
         index = lo.signal_index
+        starts = self._external_starts()
         for i, (name, f) in enumerate(zip(self.names, self.fmus)):  # externals take the FMU's start values
-            for v in lo.external_names[i] + lo.typed_external[i]:
+            pos, vals, texts = starts[i]
+            self.signals[pos] = vals
+            for v in texts:  # (String and Binary: through the string table, as they are set)
                 start = f.variables[v].start_value()
                 self.signals[index[f"{name}.{v}"]] = 0.0 if start is None else self._encode(f"{name}.{v}", start)
             for k, val in self.parameters[name].items():
@@ -42,7 +47,7 @@ class Initialization:
                     if s in done:
                         values[tv] = float(self.signals[index[f"{self.names[s]}.{sv}"]])
                 typed_src = {pos: tv for tv, pos in lo.typed_inputs[i] if tv not in lo.typed_external[i]}
-                for ref, pos in index.items():
+                for ref, pos in index.items() if typed_src else ():
                     if pos in typed_src and self._pos[split_ref(ref)[0]] in done:
                         values[typed_src[pos]] = self.decode(ref, self.signals[pos])
             f.initialize(self.start_time, values)
@@ -65,6 +70,28 @@ class Initialization:
         self._inconsistent = ""
         self.end = None
         self.initialized = True
+
+    def _external_starts(self) -> list[tuple[np.ndarray, np.ndarray, list[str]]]:
+        """Per FMU: the positions of its external inputs other than String and Binary ones
+        and their start values as held in `signals` (encoded once: an FMU's variables do not
+        change while it is open), and the names of its String and Binary externals."""
+        cached = self.__dict__.get("_starts_cache")
+        key = [id(self.layout)] + [id(f) for f in self.fmus]
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        lo, index, out = self.layout, self.layout.signal_index, []
+        for i, (name, f) in enumerate(zip(self.names, self.fmus)):
+            pos, vals, texts = [], [], []
+            for v in lo.external_names[i] + lo.typed_external[i]:
+                if f.variables[v].type in ("String", "Binary"):
+                    texts.append(v)
+                    continue
+                start = f.variables[v].start_value()
+                pos.append(index[f"{name}.{v}"])
+                vals.append(0.0 if start is None else self._encode(f"{name}.{v}", start))
+            out.append((np.array(pos, dtype=np.intp), np.array(vals, dtype=float), texts))
+        self.__dict__["_starts_cache"] = (key, out)
+        return out
 
     def reset(self, connect_initial_values: bool = True) -> None:
         """fmi2Reset every FMU and initialize again with `parameters` (no re-instantiation)."""

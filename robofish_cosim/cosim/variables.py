@@ -60,6 +60,8 @@ def coerce(v: Variable, value, where: str = ""):
     def bad(expected: str):
         return ValueError(f"{where}{v.name} is {'an' if v.type[0] in 'IE' else 'a'} {v.type}: "
                           f"value {value!r}, expected {expected}")
+    if type(value) is float and v.type == "Real":  # (the common case, as the last line has it)
+        return value
     if v.type == "String":
         if not isinstance(value, str):
             raise bad("a string (str)")
