@@ -44,6 +44,7 @@ class FMUModel:
 
     def __init__(self, path: Path, md):
         self.path = path
+        self.version: tuple | None = None
         self.name = path.name
         self.md = md
         #: by scalar name (an FMI 3.0 array's elements "theta[1]" ... as FMI 2.0 names them)
@@ -66,10 +67,11 @@ class FMUModel:
         if one is named, with the variables the system relies on for the project's models."""
         try:
             st = path.stat()
-            ck = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+            ck = (str(path), st.st_dev, st.st_ino, st.st_mtime_ns, st.st_size)  # (the file itself, this version)
             found = cls._cache.get(ck)
             if found is None:
                 found = cls(path, read_fmu(path, fmi3=True))
+                found.version = ck  # (the file's version it was read from: scenario/system_table.py)
                 if len(cls._cache) >= 32:
                     cls._cache.clear()
                 cls._cache[ck] = found

@@ -45,11 +45,61 @@ BASES = {"pike_ncpg": PIKE_NCPG, "servo": SERVO_SYSTEM}
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*$")
 
 
+#: parse_system's results by its exact input (`_frozen`), used while every FMU file is the
+#: version its model description was read from (`_unchanged`): a sweep's points share one
+_PARSED: dict[tuple, tuple[SystemDescription, dict[str, FMUModel]]] = {}
+
+
+def _frozen(x: Any):
+    """`x` (as TOML or JSON gives it) as a hashable key that tells every value and type
+    apart (1, 1.0 and true differ); None where it holds anything else (not cached)."""
+    if isinstance(x, dict):
+        items = [(k, _frozen(v)) for k, v in x.items()]
+        return None if any(not isinstance(k, str) or v is None for k, v in items) else ("d", tuple(items))
+    if isinstance(x, (list, tuple)):
+        items = [_frozen(v) for v in x]
+        return None if any(v is None for v in items) else ("l", tuple(items))
+    if type(x) in (str, int, float, bool) or (isinstance(x, Path) and type(x).__module__ == "pathlib"):
+        return (type(x).__name__, x if type(x) is not float else x.hex() if x == x else "nan")
+    return ("none",) if x is None else None
+
+
+def _unchanged(system: SystemDescription, models: dict[str, FMUModel]) -> bool:
+    """Whether each instance's file is still the one its model description was read from
+    (the same path, and a file of the same device, inode, mtime and size)."""
+    import os
+    try:
+        for spec in system.fmus:
+            f = spec.file()
+            st = os.stat(f)
+            if (str(f), st.st_dev, st.st_ino, st.st_mtime_ns, st.st_size) != models[spec.name].version:
+                return False
+    except (OSError, ValueError, KeyError):
+        return False
+    return True
+
+
 def parse_system(ctx: Checker, tbl: Any, files: dict[str, Path | None], written: dict[str, Any],
                  base_dir: Path | None, servo: bool = False) -> tuple[SystemDescription, dict[str, FMUModel]]:
     """The scenario's system and the model description of each instance; `files`: the
     [fmus] table's files for pike and ncpg (None: the built ones), `written`: that table
-    as the file has it; `servo`: the scenario names a servo (the base is `SERVO_SYSTEM`)."""
+    as the file has it; `servo`: the scenario names a servo (the base is `SERVO_SYSTEM`).
+    Checked once per input and FMU file version (`_PARSED`): the same input again, with
+    every file it read unchanged, gets the same result without the checks."""
+    key = _frozen((tbl, files, written, base_dir, servo))
+    hit = _PARSED.get(key) if key is not None else None
+    if hit is not None and _unchanged(*hit):
+        return hit[0], dict(hit[1])
+    system, models = _parse_system(ctx, tbl, files, written, base_dir, servo)
+    if key is not None:
+        if len(_PARSED) >= 32:
+            _PARSED.clear()
+        _PARSED[key] = (system, dict(models))
+    return system, models
+
+
+def _parse_system(ctx: Checker, tbl: Any, files: dict[str, Path | None], written: dict[str, Any],
+                  base_dir: Path | None, servo: bool = False) -> tuple[SystemDescription, dict[str, FMUModel]]:
     tbl = ctx.table("system", tbl, SYSTEM_KEYS)
     if servo:
         if "base" in tbl:
@@ -94,8 +144,8 @@ def parse_system(ctx: Checker, tbl: Any, files: dict[str, Path | None], written:
     models = {}
     for name, spec in specs.items():
         key, value = given.get(name, (f"fmus.{name}", None))
-        models[name] = FMUModel.load(ctx, key, spec.file(), value if value is not None else f"(default: {spec.file()})",
-                                     spec.model)
+        file = spec.file()
+        models[name] = FMUModel.load(ctx, key, file, value if value is not None else f"(default: {file})", spec.model)
 
     connections = dict((t, s) for s, t in (base.connections if base else ()))
     driven = set(PIKE_NCPG.inputs)  # the CPG command and the currents: the system sets them
