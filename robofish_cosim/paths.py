@@ -62,6 +62,7 @@ _CHECKOUT_FMUS: Path | None = None
 
 
 _CHECKED: set[tuple[str, int]] = set()  # FMU files (path, mtime) already compared with their sources
+_PATHS: dict[str, Path] = {}  # fmu_path's Path of each name it was asked for
 
 FMU_DIR = fmu_dir()  # as at import (the command line's default); fmu_path() asks fmu_dir() each call
 
@@ -111,7 +112,9 @@ def fmu_path(model: str, sanitize: bool = False) -> Path:
         st = os.stat(name)
     except (OSError, ValueError):
         st = None
-    path = Path(name)
+    path = _PATHS.get(name)
+    if path is None:
+        path = _PATHS[name] = Path(name)  # (immutable: one object per name)
     if st is None or not stat.S_ISREG(st.st_mode):
         command = "robofish build" + (" --sanitize" if sanitize else "")
         known = sorted(_model_folders())

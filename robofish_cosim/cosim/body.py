@@ -168,6 +168,17 @@ def chain_points(x, y, psi, theta, geom: BodyGeometry) -> np.ndarray:
     pos, heading = link_frames(x, y, psi, theta, geom)
     e = lambda a: np.stack([np.cos(a), np.sin(a)], axis=-1)  # noqa: E731
     nose = pos[:, 0] + 0.5 * geom.head_length * e(heading[:, 0])
-    root = pos[:, -1] - geom.link_length[-1] * e(heading[:, -1])
-    tip = root - geom.fin_chord * e(heading[:, -1])
+    root, tip = _fin_ends(pos, heading, geom)
     return np.concatenate([nose[:, None], pos[:, 1:], root[:, None], tip[:, None]], axis=1)
+
+
+def fin_trailing_edge(x, y, psi, theta, geom: BodyGeometry) -> np.ndarray:
+    """(n, 2): `chain_points(...)[:, -1]`, the same numbers, without the other points."""
+    return _fin_ends(*link_frames(x, y, psi, theta, geom), geom)[1]
+
+
+def _fin_ends(pos: np.ndarray, heading: np.ndarray, geom: BodyGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """The fin's root and trailing edge (n, 2) from `link_frames`."""
+    e4 = np.stack([np.cos(heading[:, -1]), np.sin(heading[:, -1])], axis=-1)
+    root = pos[:, -1] - geom.link_length[-1] * e4
+    return root, root - geom.fin_chord * e4

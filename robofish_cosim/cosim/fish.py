@@ -108,15 +108,15 @@ def tail_tip(t: np.ndarray, rows: np.ndarray, index: Mapping[str, int], geometry
     """World x, y (n x 2) of the fin's trailing edge from a system's recorded rows:
     `body.chain_points` at the pike's joint angles, or at the body's angles from the
     N-CPG's signals where the pike does not record its own."""
-    from .body import body_joint_angles, chain_points
+    from .body import body_joint_angles, fin_trailing_edge
     joints = lambda ref: rows[:, [index[f"{ref}[{i}]"] for i in range(1, JOINTS + 1)]]  # noqa: E731
     if "pike.joint_angle[1]" in index:
         theta = joints("pike.joint_angle")
     else:
         theta = body_joint_angles(joints("ncpg.theta"), joints("ncpg.dtheta"), joints("ncpg.ddtheta"),
                                   float(t[1] - t[0]) if len(t) > 1 else 0.0)
-    return chain_points(rows[:, index["pike.x"]], rows[:, index["pike.y"]], rows[:, index["pike.psi"]], theta,
-                        geometry)[:, -1]
+    return fin_trailing_edge(rows[:, index["pike.x"]], rows[:, index["pike.y"]], rows[:, index["pike.psi"]], theta,
+                             geometry)
 
 
 #: What `swim_inputs` reads: the pike's scalar signals, and the per-joint ones (4 each) by

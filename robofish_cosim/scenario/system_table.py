@@ -59,8 +59,10 @@ def _frozen(x: Any):
     if isinstance(x, (list, tuple)):
         items = [_frozen(v) for v in x]
         return None if any(v is None for v in items) else ("l", tuple(items))
-    if type(x) in (str, int, float, bool) or (isinstance(x, Path) and type(x).__module__ == "pathlib"):
+    if type(x) in (str, int, float, bool):
         return (type(x).__name__, x if type(x) is not float else x.hex() if x == x else "nan")
+    if isinstance(x, Path) and type(x).__module__ == "pathlib":
+        return ("path", str(x))
     return ("none",) if x is None else None
 
 

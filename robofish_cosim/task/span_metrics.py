@@ -79,7 +79,7 @@ def _per_period(s: SwimInputs, windows: list[tuple[int, int, Window]], imu_dista
                 np.searchsorted(t[f:l + 1], np.concatenate([b[e - c:e] + h[e - c:e], a[e - c:e], b[e - c:e]]),
                                 "right") - 1 + f
     last_in = found[:n]
-    if np.any(last_in < first_in):
+    if (last_in < first_in).any():
         raise _Unmeasurable
     # the edges a (rows :n) and b (rows n:) of every period, between their samples j and j + 1
     x, lo2, hi2 = np.concatenate([a, b]), np.concatenate([lo, lo]), np.concatenate([hi, hi])
@@ -158,7 +158,7 @@ def _whole_windows(s: SwimInputs, windows: list[tuple[int, int, Window, float]],
     through = net.copy()
     cx, cy = np.asarray(s.current_x, float), np.asarray(s.current_y, float)
     for k, (f, l, win, _) in enumerate(windows):  # speed_through_water: the water's own displacement off
-        if np.any(cx[f:l + 1]) or np.any(cy[f:l + 1]):
+        if cx[f:l + 1].any() or cy[f:l + 1].any():
             water = water_displacement(t[f:l + 1], cx[f:l + 1], cy[f:l + 1], win)
             through[k] = np.hypot(dx[k] - water[0], dy[k] - water[1]) / duration[k]
     joint = rate(s.work)
@@ -240,7 +240,7 @@ def phase_summary(s: SwimInputs, frequency: np.ndarray, boundaries: list[float],
     out, spans, metrics = [], [], {}
     for a, b in zip(cuts[:-1], cuts[1:]):
         inside = (t > a + 1e-12) & (t <= b + 1e-12)
-        if not np.any(inside):
+        if not inside.any():
             continue
         f = float(frequency[np.argmax(inside)])
         period = 1.0 / f if f > 0 else b - a
@@ -259,7 +259,7 @@ def phase_summary(s: SwimInputs, frequency: np.ndarray, boundaries: list[float],
         xs, ys = np.asarray(s.x)[i0:idx[-1] + 1], np.asarray(s.y)[i0:idx[-1] + 1]
         out.append({"start": a, "end": b, "measured_from": start,
                     "settled": start > a, "label": label_at(0.5 * (a + b)) if label_at else "",
-                    "distance": float(np.sum(np.hypot(np.diff(xs), np.diff(ys)))),
+                    "distance": float(np.hypot(xs[1:] - xs[:-1], ys[1:] - ys[:-1]).sum()),  # (np.diff's)
                     "displacement": [float(xs[-1] - xs[0]), float(ys[-1] - ys[0])]})
     if spans:
         n, first, last, f = zip(*spans)
