@@ -85,6 +85,8 @@ class SystemDescription:
         unknown = set(files) - set(self.names)
         if unknown:
             raise KeyError(f"no FMU instance {sorted(unknown)} (have {self.names})")
+        if not any(files.values()):  # (no other file: this very system, as it is frozen)
+            return self
         return replace(self, fmus=tuple(replace(f, path=Path(files[f.name])) if files.get(f.name) else f
                                         for f in self.fmus))
 
