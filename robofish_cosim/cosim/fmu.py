@@ -203,10 +203,10 @@ class FMU:
         Enumeration; Boolean; String), each value checked against its variable's type
         first (`coerce`: ValueError naming the variable, the value and what was expected)."""
         self._live()
-        by_access: dict[str, tuple[list[str], list[int], list]] = {}
+        by_access, where = {}, f"{self.instance_name} ({self.path.name}): "  # access -> (names, vrs, values)
         for name, value in values.items():
             v = self.variable(name)
-            value = coerce(v, value, f"{self.instance_name} ({self.path.name}): ")
+            value = coerce(v, value, where)
             names, vrs, vals = by_access.setdefault(v.access, ([], [], []))
             names.append(name)
             vrs.append(v.vr)

@@ -23,7 +23,7 @@ class Initialization:
         """
         lo = self.layout
         index = lo.signal_index
-        starts = self._external_starts()
+        starts, reals = self._external_starts()
         for i, (name, f) in enumerate(zip(self.names, self.fmus)):  # externals take the FMU's start values
             pos, vals, texts = starts[i]
             self.signals[pos] = vals
@@ -31,7 +31,9 @@ class Initialization:
                 start = f.variables[v].start_value()
                 self.signals[index[f"{name}.{v}"]] = 0.0 if start is None else self._encode(f"{name}.{v}", start)
             for k, val in self.parameters[name].items():
-                if f"{name}.{k}" in index and (k in lo.external_names[i] or k in lo.typed_external[i]):
+                if k in reals[i] and type(val) is float:  # (what _encode makes of a float for a Real)
+                    self.signals[reals[i][k]] = val
+                elif f"{name}.{k}" in index and (k in lo.external_names[i] or k in lo.typed_external[i]):
                     self.signals[index[f"{name}.{k}"]] = self._encode(f"{name}.{k}", val)
         done: set[int] = set()
         pending = list(range(len(self.fmus)))
@@ -71,15 +73,16 @@ class Initialization:
         self.end = None
         self.initialized = True
 
-    def _external_starts(self) -> list[tuple[np.ndarray, np.ndarray, list[str]]]:
+    def _external_starts(self) -> tuple[list[tuple[np.ndarray, np.ndarray, list[str]]], list[dict[str, int]]]:
         """Per FMU: the positions of its external inputs other than String and Binary ones
         and their start values as held in `signals` (encoded once: an FMU's variables do not
-        change while it is open), and the names of its String and Binary externals."""
+        change while it is open), and the names of its String and Binary externals; and per
+        FMU its Real externals' positions by name (of an instance whose name has no '.')."""
         cached = self.__dict__.get("_starts_cache")
         key = [id(self.layout)] + [id(f) for f in self.fmus]
         if cached is not None and cached[0] == key:
             return cached[1]
-        lo, index, out = self.layout, self.layout.signal_index, []
+        lo, index, out, reals = self.layout, self.layout.signal_index, [], []
         for i, (name, f) in enumerate(zip(self.names, self.fmus)):
             pos, vals, texts = [], [], []
             for v in lo.external_names[i] + lo.typed_external[i]:
@@ -90,8 +93,10 @@ class Initialization:
                 pos.append(index[f"{name}.{v}"])
                 vals.append(0.0 if start is None else self._encode(f"{name}.{v}", start))
             out.append((np.array(pos, dtype=np.intp), np.array(vals, dtype=float), texts))
-        self.__dict__["_starts_cache"] = (key, out)
-        return out
+            reals.append({v: index[f"{name}.{v}"] for v in lo.external_names[i] + lo.typed_external[i]
+                          if f.variables[v].type == "Real" and "." not in name})
+        self.__dict__["_starts_cache"] = (key, (out, reals))
+        return out, reals
 
     def reset(self, connect_initial_values: bool = True) -> None:
         """fmi2Reset every FMU and initialize again with `parameters` (no re-instantiation)."""
