@@ -138,10 +138,11 @@ def _whole_windows(s: SwimInputs, windows: list[tuple[int, int, Window, float]],
     in_last = np.array([b[0] for _, b in found], np.int64)
     j = np.minimum(np.maximum(np.array([b[1] for _, b in found], np.int64), first), last - 1)
     cases = (t1 == t[j], t1 >= t[last], t1 < t[first])
+    t_j, t_j1 = t[j], t[j + 1]
 
     def interp(v) -> np.ndarray:  # np.interp(t1, t, v) of each window
         v = np.asarray(v, float)
-        return _interpolated(t1, t[j], t[j + 1], v[j], v[j + 1], v[first], v[last], *cases)
+        return _interpolated(t1, t_j, t_j1, v[j], v[j + 1], v[first], v[last], *cases)
 
     exact = (i1 <= last) & (t[np.minimum(i1, last)] == t1)
     i = np.minimum(i1, last)
@@ -203,16 +204,16 @@ def spans_metrics(s: SwimInputs, first: Sequence[int], last: Sequence[int], freq
                   mass: float, body_length: float, imu_distance: float = DEFAULT_IMU_DISTANCE) -> list[dict]:
     """`swim_metrics(s.take(slice(first[i], last[i] + 1)), frequency[i], ...)` of each
     window i, in one pass (module docstring)."""
-    views = [s.take(slice(int(f), int(l) + 1)) for f, l in zip(first, last)]
-    out: list[dict | None] = [None] * len(views)
+    view = lambda i: s.take(slice(int(first[i]), int(last[i]) + 1))  # noqa: E731  (window i's samples)
+    out: list[dict | None] = [None] * len(first)
     todo = []
-    for i, (f, l, w) in enumerate(zip(first, last, views)):
-        t = np.asarray(w.t, float)
+    for i, (f, l) in enumerate(zip(first, last)):
+        t = np.asarray(np.asarray(s.t)[int(f):int(l) + 1], float)
         if len(t) >= 2 and t[-1] > t[0]:
             fr = float(frequency[i])
             todo.append((i, int(f), int(l), Window.of(t, 1.0 / fr if fr > 0 else float(t[-1] - t[0])), fr))
         else:
-            out[i] = swim_metrics(w, float(frequency[i]), mass, body_length, imu_distance)
+            out[i] = swim_metrics(view(i), float(frequency[i]), mass, body_length, imu_distance)
     try:
         with np.errstate(all="ignore"):  # (as swim_metrics: nan where it has nan)
             per_period = _per_period(s, [(f, l, w) for _, f, l, w, _ in todo], imu_distance) if todo else []
@@ -223,7 +224,7 @@ def spans_metrics(s: SwimInputs, first: Sequence[int], last: Sequence[int], freq
             whole = _whole_windows(s, [(f, l, w, fr) for _, f, l, w, fr in todo], per_period, mass, body_length,
                                    imu_distance)
     else:
-        whole = [swim_metrics(views[i], fr, mass, body_length, imu_distance) for i, _, _, _, fr in todo]
+        whole = [swim_metrics(view(i), fr, mass, body_length, imu_distance) for i, _, _, _, fr in todo]
     for (i, *_), m in zip(todo, whole):
         out[i] = m
     return out
