@@ -23,7 +23,7 @@ class Initialization:
         """
         lo = self.layout
         index = lo.signal_index
-        starts, reals = self._external_starts()
+        starts, reals, fed = self._external_starts()
         for i, (name, f) in enumerate(zip(self.names, self.fmus)):  # externals take the FMU's start values
             pos, vals, texts = starts[i]
             self.signals[pos] = vals
@@ -45,9 +45,9 @@ class Initialization:
             f, name, p = self.fmus[i], self.names[i], self.plans[i]
             values = dict(self.parameters[name])
             if connect_initial_values:
-                for s, sv, tv in lo.connected_inputs[i]:
+                for s, tv, pos in fed[i]:
                     if s in done:
-                        values[tv] = float(self.signals[index[f"{self.names[s]}.{sv}"]])
+                        values[tv] = float(self.signals[pos])
                 typed_src = {pos: tv for tv, pos in lo.typed_inputs[i] if tv not in lo.typed_external[i]}
                 for ref, pos in index.items() if typed_src else ():
                     if pos in typed_src and self._pos[split_ref(ref)[0]] in done:
@@ -73,11 +73,12 @@ class Initialization:
         self.end = None
         self.initialized = True
 
-    def _external_starts(self) -> tuple[list[tuple[np.ndarray, np.ndarray, list[str]]], list[dict[str, int]]]:
+    def _external_starts(self) -> tuple[list, list[dict[str, int]], list[list[tuple[int, str, int]]]]:
         """Per FMU: the positions of its external inputs other than String and Binary ones
         and their start values as held in `signals` (encoded once: an FMU's variables do not
         change while it is open), and the names of its String and Binary externals; and per
-        FMU its Real externals' positions by name (of an instance whose name has no '.')."""
+        FMU its Real externals' positions by name (of an instance whose name has no '.'), and
+        its connected inputs as (source FMU, input name, the source output's position)."""
         cached = self.__dict__.get("_starts_cache")
         key = [id(self.layout)] + [id(f) for f in self.fmus]
         if cached is not None and cached[0] == key:
@@ -95,8 +96,10 @@ class Initialization:
             out.append((np.array(pos, dtype=np.intp), np.array(vals, dtype=float), texts))
             reals.append({v: index[f"{name}.{v}"] for v in lo.external_names[i] + lo.typed_external[i]
                           if f.variables[v].type == "Real" and "." not in name})
-        self.__dict__["_starts_cache"] = (key, (out, reals))
-        return out, reals
+        fed = [[(s, tv, index[f"{self.names[s]}.{sv}"]) for s, sv, tv in lo.connected_inputs[i]]
+               for i in range(len(self.fmus))]
+        self.__dict__["_starts_cache"] = (key, (out, reals, fed))
+        return out, reals, fed
 
     def reset(self, connect_initial_values: bool = True) -> None:
         """fmi2Reset every FMU and initialize again with `parameters` (no re-instantiation)."""
