@@ -15,6 +15,7 @@ from robofish_cosim.cosim.fish import PikeSystem
 from robofish_cosim.paths import fmu_path
 from robofish_cosim.scenario import ScenarioError, parse_scenario
 from robofish_cosim.scenario import system_table
+from robofish_cosim.task.command import CPGCommand
 
 
 @pytest.fixture
@@ -97,3 +98,7 @@ def test_a_reused_system_starts_from_the_same_state_at_every_reset():
         assert np.array_equal(m.signals, first)
         with pytest.raises(ValueError, match="head_mass"):  # a bad value is still checked
             fish.reset(parameters={"pike": {"head_mass": "heavy"}})
+        fish.reset(CPGCommand(frequency=1.5), parameters={})  # the external inputs take each reset's values
+        assert m.value("ncpg.frequency") == 1.5
+        fish.reset(CPGCommand(), parameters={})
+        assert m.value("ncpg.frequency") == CPGCommand().frequency and np.array_equal(m.signals, first)
