@@ -79,7 +79,7 @@ def _per_period(s: SwimInputs, windows: list[tuple[int, int, Window]], imu_dista
                 np.searchsorted(t[f:l + 1], np.concatenate([b[e - c:e] + h[e - c:e], a[e - c:e], b[e - c:e]]),
                                 "right") - 1 + f
     last_in = found[:n]
-    if np.any(last_in < first_in):
+    if (last_in < first_in).any():
         raise _Unmeasurable
     # the edges a (rows :n) and b (rows n:) of every period, between their samples j and j + 1
     x, lo2, hi2 = np.concatenate([a, b]), np.concatenate([lo, lo]), np.concatenate([hi, hi])
@@ -138,10 +138,11 @@ def _whole_windows(s: SwimInputs, windows: list[tuple[int, int, Window, float]],
     in_last = np.array([b[0] for _, b in found], np.int64)
     j = np.minimum(np.maximum(np.array([b[1] for _, b in found], np.int64), first), last - 1)
     cases = (t1 == t[j], t1 >= t[last], t1 < t[first])
+    t_j, t_j1 = t[j], t[j + 1]
 
     def interp(v) -> np.ndarray:  # np.interp(t1, t, v) of each window
         v = np.asarray(v, float)
-        return _interpolated(t1, t[j], t[j + 1], v[j], v[j + 1], v[first], v[last], *cases)
+        return _interpolated(t1, t_j, t_j1, v[j], v[j + 1], v[first], v[last], *cases)
 
     exact = (i1 <= last) & (t[np.minimum(i1, last)] == t1)
     i = np.minimum(i1, last)
@@ -158,7 +159,7 @@ def _whole_windows(s: SwimInputs, windows: list[tuple[int, int, Window, float]],
     through = net.copy()
     cx, cy = np.asarray(s.current_x, float), np.asarray(s.current_y, float)
     for k, (f, l, win, _) in enumerate(windows):  # speed_through_water: the water's own displacement off
-        if np.any(cx[f:l + 1]) or np.any(cy[f:l + 1]):
+        if cx[f:l + 1].any() or cy[f:l + 1].any():
             water = water_displacement(t[f:l + 1], cx[f:l + 1], cy[f:l + 1], win)
             through[k] = np.hypot(dx[k] - water[0], dy[k] - water[1]) / duration[k]
     joint = rate(s.work)
@@ -203,16 +204,16 @@ def spans_metrics(s: SwimInputs, first: Sequence[int], last: Sequence[int], freq
                   mass: float, body_length: float, imu_distance: float = DEFAULT_IMU_DISTANCE) -> list[dict]:
     """`swim_metrics(s.take(slice(first[i], last[i] + 1)), frequency[i], ...)` of each
     window i, in one pass (module docstring)."""
-    views = [s.take(slice(int(f), int(l) + 1)) for f, l in zip(first, last)]
-    out: list[dict | None] = [None] * len(views)
+    view = lambda i: s.take(slice(int(first[i]), int(last[i]) + 1))  # noqa: E731  (window i's samples)
+    out: list[dict | None] = [None] * len(first)
     todo = []
-    for i, (f, l, w) in enumerate(zip(first, last, views)):
-        t = np.asarray(w.t, float)
+    for i, (f, l) in enumerate(zip(first, last)):
+        t = np.asarray(np.asarray(s.t)[int(f):int(l) + 1], float)
         if len(t) >= 2 and t[-1] > t[0]:
             fr = float(frequency[i])
             todo.append((i, int(f), int(l), Window.of(t, 1.0 / fr if fr > 0 else float(t[-1] - t[0])), fr))
         else:
-            out[i] = swim_metrics(w, float(frequency[i]), mass, body_length, imu_distance)
+            out[i] = swim_metrics(view(i), float(frequency[i]), mass, body_length, imu_distance)
     try:
         with np.errstate(all="ignore"):  # (as swim_metrics: nan where it has nan)
             per_period = _per_period(s, [(f, l, w) for _, f, l, w, _ in todo], imu_distance) if todo else []
@@ -223,7 +224,7 @@ def spans_metrics(s: SwimInputs, first: Sequence[int], last: Sequence[int], freq
             whole = _whole_windows(s, [(f, l, w, fr) for _, f, l, w, fr in todo], per_period, mass, body_length,
                                    imu_distance)
     else:
-        whole = [swim_metrics(views[i], fr, mass, body_length, imu_distance) for i, _, _, _, fr in todo]
+        whole = [swim_metrics(view(i), fr, mass, body_length, imu_distance) for i, _, _, _, fr in todo]
     for (i, *_), m in zip(todo, whole):
         out[i] = m
     return out
@@ -240,7 +241,7 @@ def phase_summary(s: SwimInputs, frequency: np.ndarray, boundaries: list[float],
     out, spans, metrics = [], [], {}
     for a, b in zip(cuts[:-1], cuts[1:]):
         inside = (t > a + 1e-12) & (t <= b + 1e-12)
-        if not np.any(inside):
+        if not inside.any():
             continue
         f = float(frequency[np.argmax(inside)])
         period = 1.0 / f if f > 0 else b - a
@@ -259,7 +260,7 @@ def phase_summary(s: SwimInputs, frequency: np.ndarray, boundaries: list[float],
         xs, ys = np.asarray(s.x)[i0:idx[-1] + 1], np.asarray(s.y)[i0:idx[-1] + 1]
         out.append({"start": a, "end": b, "measured_from": start,
                     "settled": start > a, "label": label_at(0.5 * (a + b)) if label_at else "",
-                    "distance": float(np.sum(np.hypot(np.diff(xs), np.diff(ys)))),
+                    "distance": float(np.hypot(xs[1:] - xs[:-1], ys[1:] - ys[:-1]).sum()),  # (np.diff's)
                     "displacement": [float(xs[-1] - xs[0]), float(ys[-1] - ys[0])]})
     if spans:
         n, first, last, f = zip(*spans)
