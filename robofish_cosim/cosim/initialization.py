@@ -80,8 +80,8 @@ class Initialization:
         FMU its Real externals' positions by name (of an instance whose name has no '.'), and
         its connected inputs as (source FMU, input name, the source output's position)."""
         cached = self.__dict__.get("_starts_cache")
-        key = [id(self.layout)] + [id(f) for f in self.fmus]
-        if cached is not None and cached[0] == key:
+        key = (self.layout, *self.fmus)  # (the objects themselves, held: an id could be a new object's)
+        if cached is not None and len(cached[0]) == len(key) and all(a is b for a, b in zip(cached[0], key)):
             return cached[1]
         lo, index, out, reals = self.layout, self.layout.signal_index, [], []
         for i, (name, f) in enumerate(zip(self.names, self.fmus)):
