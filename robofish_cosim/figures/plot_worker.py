@@ -59,7 +59,9 @@ class PlotWorker:
             except Exception as e:  # noqa: BLE001  (an argument that does not pickle: drawn here)
                 raise ChildProcessError(f"the plot job does not pickle ({type(e).__name__}: {e})") from e
             try:
-                self.proc.stdin.write(job)  # (read at once by the worker's reader thread)
+                view = memoryview(job)
+                while view:  # (read at once by the worker's reader thread; a raw write may be partial)
+                    view = view[self.proc.stdin.write(view):]
                 self.proc.stdin.close()
                 answer = self._answer()
                 self._ending = True  # (it has answered: let it end by itself)
