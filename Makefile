@@ -50,7 +50,7 @@ fmus: $(STAMP) win64-gcc
 # PYTHONDONTWRITEBYTECODE is set (as on these machines) every command would compile them
 # again at start-up (about a third of a second of `robofish run`); stale files are ignored
 bytecode: $(STAMP)
-	@$(PY) -m compileall -q robofish_cosim agents fmu_build studies > /dev/null
+	@$(PY) -m compileall -q robofish_cosim agents fmu_build studies
 
 demo: fmus bytecode
 	$(VENV)/bin/robofish plot cpg --out out/demo

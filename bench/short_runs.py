@@ -57,7 +57,7 @@ def one_run(tree: Path, out: Path, mode: str) -> dict:
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "robofish_cosim.cli", *RUN, "--out", str(out)]
                    + ([] if plots else ["--no-plots"]), cwd=tree,
-                   env={**_env(tree), **({"ROBOFISH_PLOT_WORKER": "0"} if mode == "in-process" else {})}, check=True,
+                   env={**_env(tree), "ROBOFISH_PLOT_WORKER": "0" if mode == "in-process" else "1"}, check=True,
                    stdout=subprocess.DEVNULL)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)

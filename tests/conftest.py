@@ -58,6 +58,14 @@ def fmus() -> dict[tuple[str, bool], Path]:
     return build_stale_fmus()
 
 
+@pytest.fixture(autouse=True)
+def plots_drawn_in_the_test_process(monkeypatch):
+    """`robofish` verbs called in a test draw their plots in the test's process (a stand-in
+    for a plotting function is then always the one used, whatever ran before in this pytest
+    worker); tests/test_plot_worker.py asks for the worker where it tests it."""
+    monkeypatch.setenv("ROBOFISH_PLOT_WORKER", "0")
+
+
 @pytest.fixture(scope="session")
 def ncpg_fmu(fmus) -> Path:
     return paths.fmu_path("NCPG")

@@ -19,3 +19,18 @@ def write_slowly(path: str, seconds: float) -> str:
 
 def process_id() -> int:
     return os.getpid()
+
+
+class OddError(Exception):
+    """An exception that pickles but does not unpickle (its __init__ takes two arguments)."""
+
+    def __init__(self, path: str, why: str):
+        super().__init__(f"{path}: {why}")
+
+
+def fail_oddly(path: str) -> None:
+    raise OddError(path, "refused")
+
+
+def fail_plainly(path: str) -> None:
+    raise FileNotFoundError(2, "No such file or directory", path)

@@ -120,7 +120,6 @@ def test_failed_plots_are_in_the_status(tmp_path, capsys, monkeypatch):
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
         return real(fig, path, **kw)
     monkeypatch.setattr(outputs, "save_figure", save_figure)
-    monkeypatch.setenv("ROBOFISH_PLOT_WORKER", "0")  # (the stand-in is this process's)
     assert cli(["run", str(CALM), "--out", str(tmp_path), "--duration", "1", "--quiet"]) == 2
     assert f"{tmp_path / 'signals.png'}: No space left on device" in capsys.readouterr().err
     s = consistent(tmp_path)

@@ -1,7 +1,8 @@
 """The run's plots drawn in a prestarted worker process (figures/plot_worker.py): the same
-pixels as drawn in the command's own process, errors raised in the parent, a dead worker or an
-unimportable function drawn here, Ctrl-C while it draws stops it without a half-written file,
-and `robofish run` leaves matplotlib out of its own process."""
+pixels as drawn in the command's own process, errors raised in the parent as they would be
+there, a dead worker or an unimportable function drawn here, Ctrl-C while it draws stops it
+without a half-written file, and `robofish run` and `sweep` leave matplotlib out of their own
+process.  (tests/conftest.py has every other test draw in its own process.)"""
 from __future__ import annotations
 
 import json
@@ -77,26 +78,34 @@ def test_the_worker_draws_the_pixels_drawn_here(tmp_path, waiting):
         assert np.array_equal(_pixels(a), _pixels(b)), a.name
 
 
-def test_the_workers_errors_are_raised_here_in_order(tmp_path, jobs_importable):
+def test_the_workers_errors_are_raised_here_as_here(tmp_path, jobs_importable):
+    """The first call that raises ends the job (the next is not run, as here); its exception
+    comes back with the worker's traceback as a note; one that does not unpickle comes back as
+    its text."""
     import plot_jobs
     t, sig = _signals(50)
     blocked = tmp_path / "a file"
     blocked.write_text("not a folder\n")
     with pytest.raises(OSError) as here:
         write_run_plots(blocked, t, sig, "calm")
-    outcomes = plot_worker.PlotWorker().call_all([(write_run_plots, (blocked, t, sig, "calm")),
-                                                  (plot_jobs.process_id, ())])
-    (ok, there), (ok2, pid) = outcomes
-    assert not ok and (type(there), there.errno) == (type(here.value), here.value.errno)
+    (ok, there), second = plot_worker.PlotWorker().call_all([(write_run_plots, (blocked, t, sig, "calm")),
+                                                             (plot_jobs.process_id, ())])
+    assert not ok and (type(there), there.errno) == (type(here.value), here.value.errno) and second is None
     assert str(blocked) in str(there) and str(blocked) in str(here.value)
-    assert ok2 and pid != os.getpid()  # the second call ran anyway, in a process of its own
+    assert "raised in the plot worker" in there.__notes__[-1] and "write_signals_plot" not in there.__notes__[-1]
+    (ok, odd), = plot_worker.PlotWorker().call_all([(plot_jobs.fail_oddly, ("x.png",))])
+    assert not ok and type(odd) is RuntimeError and str(odd) == "OddError: x.png: refused"
+    assert "fail_oddly" in odd.__notes__[-1]
+    with pytest.raises(FileNotFoundError, match="y.png"):
+        plot_worker.draw_all([(plot_jobs.fail_plainly, ("y.png",))])  # (no worker waiting: here)
 
 
 def test_a_dead_worker_or_a_stand_in_is_drawn_here(waiting, jobs_importable):
     import plot_jobs
     waiting.append(worker := plot_worker.PlotWorker())
+    assert os.getsid(worker.proc.pid) == worker.proc.pid  # a session of its own: the terminal's Ctrl-C is ours
     first, second = plot_worker.draw_all([(plot_jobs.process_id, ()), (plot_jobs.process_id, ())])
-    assert os.getpid() != first != second != os.getpid()  # the worker's, and its child's
+    assert first == second != os.getpid()  # the worker's
     plot_worker.discard()
     assert waiting == [] and worker.proc.returncode == 0
 
@@ -111,31 +120,28 @@ def test_a_dead_worker_or_a_stand_in_is_drawn_here(waiting, jobs_importable):
     assert plot_worker.draw_all([(plot_jobs.process_id, ()), (stand_in, ())]) == [os.getpid()] * 2
     assert waiting == [spare]  # (left waiting for a job it can take)
     plot_worker.discard()
-    assert waiting == [] and spare.proc.returncode is not None
+    assert waiting == [] and spare.proc.returncode == -signal.SIGKILL  # (never sent a job: holds no file)
 
 
 def test_ctrl_c_while_the_worker_writes_leaves_no_half_file(tmp_path, jobs_importable):
-    """Ctrl-C while the worker and its child each write a file: both stopped at once, both
-    temporary files removed, nothing renamed into place."""
+    """Ctrl-C while the worker writes a file: it is stopped at once, its temporary file
+    removed, nothing renamed into place, the next call not started."""
     import plot_jobs
     worker = plot_worker.PlotWorker()
     main = threading.get_ident()
 
-    def press_ctrl_c_once_both_write():
+    def press_ctrl_c_once_it_writes():
         deadline = time.monotonic() + 60
-        while len(list(tmp_path.iterdir())) < 2 and time.monotonic() < deadline:
+        while not list(tmp_path.iterdir()) and time.monotonic() < deadline:
             time.sleep(0.02)
         signal.pthread_kill(main, signal.SIGINT)  # Ctrl-C, to the thread that waits
-    threading.Thread(target=press_ctrl_c_once_both_write, daemon=True).start()
+    threading.Thread(target=press_ctrl_c_once_it_writes, daemon=True).start()
     t0 = time.monotonic()
     with pytest.raises(KeyboardInterrupt):
         worker.call_all([(plot_jobs.write_slowly, (str(tmp_path / "a.png"), 30.0)),
                          (plot_jobs.write_slowly, (str(tmp_path / "b.png"), 30.0))])
     assert time.monotonic() - t0 < 25  # stopped, not waited for
     assert worker.proc.returncode is not None
-    deadline = time.monotonic() + 5  # (the child's exit follows its parent's by a moment)
-    while list(tmp_path.iterdir()) and time.monotonic() < deadline:
-        time.sleep(0.02)
     assert list(tmp_path.iterdir()) == []
 
 
@@ -167,7 +173,7 @@ def test_robofish_sweep_draws_its_plots_in_the_worker(tmp_path):
               f"rc = main(['sweep', {str(tmp_path / 's.toml')!r}, '--quiet', '--out', {str(out)!r}]); "
               "print(rc, 'matplotlib.pyplot' in sys.modules)")
     res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300,
-                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+                         env=dict(os.environ, PYTHONPATH=str(ROOT), ROBOFISH_PLOT_WORKER="1"))
     assert res.stdout.split()[-2:] == ["0", "False"], res.stderr
     state = json.loads((out / "sweep.json").read_text())
     plots = [f for f in state["files"] if f.endswith(".png")]

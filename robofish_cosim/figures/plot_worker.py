@@ -7,19 +7,20 @@ overlap the command's start-up and the simulation on the machine's other core.
     ...                         # parse the scenario, build the FMUs, swim
     paths = draw_all([(write_trajectory_plot, args), (write_signals_plot, args)])
 
-`draw_all` runs the calls in the prestarted worker, side by side (the worker forks one child
-per call after the first, each starting from the warmed-up matplotlib), and returns their
-results in order (the first call's exception, in order, is raised again here); or it runs them
-here, one after the other: with no worker waiting, one that died, a function the worker cannot
-import by its name (a test's stand-in), or `ROBOFISH_PLOT_WORKER=0` in the environment.  The
-files are the same either way (each written atomically by the function itself), so a caller
-lists what is on disk after `draw_all` returns.  A worker is used once and ends; `discard` ends
-one not used.
+`draw_all` runs the calls in the prestarted worker, one after the other, and returns their
+results in order; the first call that raises ends the job and its exception (with the worker's
+traceback as a note) is raised here, as drawing here would raise it.  Or it runs them here:
+with no worker waiting, one that died, an answer that does not unpickle, a function the worker
+cannot import by its name (a test's stand-in), or `ROBOFISH_PLOT_WORKER=0` in the environment
+(and on a system without POSIX pipes and sessions).  The files are the same either way (each
+written atomically by the function itself), so a caller lists what is on disk after `draw_all`
+returns.  A worker is used once and ends; `discard` ends one not used.
 
-The worker ignores Ctrl-C (its parent owns the terminal's interrupt: a Ctrl-C while the parent
-waits stops the worker and its children, whose half-written files are removed as the
-functions' own atomic writes remove them on an error) and ends at the end of its standard
-input, so it cannot outlive a parent that died before sending it a job."""
+The worker runs in a session of its own: the terminal's Ctrl-C reaches the command, not the
+worker; a Ctrl-C while the command waits ends the worker (SIGTERM to its process group, which it
+turns into an exception that removes a file it was writing, as the function's atomic write does
+on an error; SIGKILL two seconds later), and it ends at the end of its standard input, so it
+cannot outlive a command that died before sending it a job."""
 from __future__ import annotations
 
 import atexit
@@ -31,6 +32,7 @@ import signal
 import subprocess
 import sys
 import threading
+import traceback
 from pathlib import Path
 
 _PACKAGE_ROOT = Path(__file__).resolve().parents[2]  # the folder holding robofish_cosim
@@ -45,13 +47,15 @@ class PlotWorker:
         self._ending = False
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join([str(_PACKAGE_ROOT)] + [p for p in [env.get("PYTHONPATH")] if p])
+        self.sent = False
         self.proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, env=env, close_fds=True, bufsize=0)
+                                     stdout=subprocess.PIPE, env=env, close_fds=True, bufsize=0,
+                                     start_new_session=True)
 
     def call_all(self, calls: list[tuple]) -> list[tuple[bool, object] | None]:
-        """Each (fn, args[, kwargs]) of `calls` run in the worker: per call (True, result),
-        (False, exception) or None (its process ended before it answered).
-        ChildProcessError when the job could not be sent or the worker answered nothing."""
+        """The calls (fn, args[, kwargs]) run in the worker one after the other: per call
+        (True, result) or (False, exception), None for those after the first exception.
+        ChildProcessError when the job could not be sent or no answer came back whole."""
         try:
             try:
                 job = pickle.dumps([(c[0].__module__, c[0].__qualname__, *c[1:]) for c in calls],
@@ -59,15 +63,20 @@ class PlotWorker:
             except Exception as e:  # noqa: BLE001  (an argument that does not pickle: drawn here)
                 raise ChildProcessError(f"the plot job does not pickle ({type(e).__name__}: {e})") from e
             try:
+                self.sent = True
                 view = memoryview(job)
                 while view:  # (read at once by the worker's reader thread; a raw write may be partial)
                     view = view[self.proc.stdin.write(view):]
                 self.proc.stdin.close()
                 answer = self._answer()
                 self._ending = True  # (it has answered: let it end by itself)
-                return pickle.loads(answer)
-            except (OSError, EOFError, pickle.UnpicklingError) as e:
+            except OSError as e:
                 raise ChildProcessError(f"the plot worker ended before it answered ({type(e).__name__})") from e
+            try:
+                outcomes = pickle.loads(answer)
+            except Exception as e:  # noqa: BLE001  (cut short, or a value that does not unpickle here)
+                raise ChildProcessError(f"the plot worker's answer does not unpickle ({type(e).__name__})") from e
+            return list(outcomes) + [None] * (len(calls) - len(outcomes))
         finally:
             self.close()
 
@@ -77,9 +86,10 @@ class PlotWorker:
         return _read_all(self.proc.stdout.fileno(), 0.1)
 
     def close(self) -> None:
-        """End the worker (SIGTERM, which it turns into an exception that removes a file it
-        was writing and ends its children; SIGKILL if it is still there after two seconds) and
-        reap it; one that has answered ends by itself and is reaped by `discard`."""
+        """End the worker and reap it: one that was sent a job by SIGTERM (which it turns into
+        an exception that removes a file it was writing) and SIGKILL two seconds later, one that
+        was not (it holds no file) by SIGKILL at once; one that has answered ends by itself
+        and is reaped by `discard`."""
         for f in (self.proc.stdin, self.proc.stdout):
             try:
                 f.close()
@@ -88,20 +98,36 @@ class PlotWorker:
         if self._ending and self.proc.poll() is None:  # (reaped by `discard`, not waited for here)
             _ended.append(self)
             return
-        if self.proc.poll() is None:
-            self.proc.terminate()
+        interrupted = None
+        for sig, wait in ((signal.SIGTERM, 2.0) if self.sent else (signal.SIGKILL, None), (signal.SIGKILL, None)):
+            if self.proc.poll() is not None:
+                break
             try:
-                self.proc.wait(2.0)
+                os.killpg(self.proc.pid, sig)  # (its session's group: whatever it started too)
+            except (ProcessLookupError, PermissionError):
+                pass
+            try:
+                self.proc.wait(wait)
             except subprocess.TimeoutExpired:
-                self.proc.kill()
-        self.proc.wait()
+                pass
+            except KeyboardInterrupt as e:  # a second Ctrl-C: still ended and reaped, then raised
+                interrupted = e
+        while True:
+            try:
+                self.proc.wait()
+                break
+            except KeyboardInterrupt as e:
+                interrupted = e
+        if interrupted is not None:
+            raise interrupted
 
 
 def prestart() -> bool:
     """Start this process's plot worker unless one is waiting or matplotlib is already
-    imported here (then drawing here costs no import) or `ROBOFISH_PLOT_WORKER=0`; False
-    when none is waiting."""
-    if _waiting or "matplotlib.pyplot" in sys.modules or os.environ.get("ROBOFISH_PLOT_WORKER") == "0":
+    imported here (then drawing here costs no import), `ROBOFISH_PLOT_WORKER=0` or the system
+    is not POSIX; False when none is waiting."""
+    if _waiting or "matplotlib.pyplot" in sys.modules or os.environ.get("ROBOFISH_PLOT_WORKER") == "0" \
+            or os.name != "posix":
         return bool(_waiting)
     try:
         _waiting.append(PlotWorker())
@@ -136,7 +162,7 @@ def draw_all(calls: list[tuple]) -> list:
             pass  # (drawn here instead)
     results = []
     for call, outcome in zip(calls, outcomes):
-        if outcome is None:  # here
+        if outcome is None:  # here (one after the other, the first exception ending them, as in the worker)
             results.append(call[0](*call[1], **(call[2] if len(call) > 2 else {})))
         elif outcome[0]:
             results.append(outcome[1])
@@ -163,10 +189,11 @@ def _resolve(module: str, qualname: str):
     return found
 
 
-def _read_all(fd: int, slice_seconds: float | None = None) -> bytes:
+def _read_all(fd: int, slice_seconds: float) -> bytes:
+    """All that comes from `fd` until its end, waited for in slices."""
     chunks = []
     while True:
-        if slice_seconds is None or select.select([fd], [], [], slice_seconds)[0]:
+        if select.select([fd], [], [], slice_seconds)[0]:
             chunk = os.read(fd, 1 << 20)
             if not chunk:
                 return b"".join(chunks)
@@ -200,67 +227,48 @@ def _outcome(call: tuple) -> tuple[bool, object]:
     try:
         return True, _resolve(module, name)(*args, **(kwargs[0] if kwargs else {}))
     except Exception as e:  # noqa: BLE001  (handed to the parent, which raises it)
+        e.add_note("raised in the plot worker:\n" + "".join(traceback.format_exception(e)).rstrip())
         try:
-            pickle.dumps(e)
+            pickle.loads(pickle.dumps(e))  # (one that pickles but does not unpickle: its text instead)
             return False, e
         except Exception:  # noqa: BLE001
-            return False, RuntimeError(f"{type(e).__name__}: {e}")
+            stand_in = RuntimeError(f"{type(e).__name__}: {e}")
+            stand_in.__notes__ = list(getattr(e, "__notes__", []))
+            return False, stand_in
 
 
-def _side_by_side(calls: list[tuple]) -> list:
-    """Each call's outcome, calls[1:] each in a forked child, calls[0] here; the children
-    are ended (SIGTERM) and reaped whatever happens here."""
-    if not hasattr(os, "fork"):  # (one after the other)
-        return [_outcome(call) for call in calls]
-    children = []
-    try:
-        for call in calls[1:]:
-            r, w = os.pipe()
-            pid = os.fork()
-            if pid == 0:  # the child: one call, its outcome on the pipe, and out
-                status = 1
-                try:
-                    os.close(r)
-                    with os.fdopen(w, "wb") as f:
-                        f.write(pickle.dumps(_outcome(call), pickle.HIGHEST_PROTOCOL))
-                    status = 0
-                finally:
-                    os._exit(status)
-            os.close(w)
-            children.append((pid, r))
-        outcomes = [_outcome(calls[0])]
-        for pid, r in children:
-            data = _read_all(r)
-            outcomes.append(pickle.loads(data) if data else None)
-        return outcomes
-    finally:
-        for pid, r in children:
-            try:
-                os.kill(pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-            os.waitpid(pid, 0)
-            os.close(r)
+def _one_after_the_other(calls: list[tuple]) -> list[tuple[bool, object]]:
+    """Each call's outcome until the first exception (included)."""
+    outcomes = []
+    for call in calls:
+        outcomes.append(_outcome(call))
+        if not outcomes[-1][0]:
+            break
+    return outcomes
 
 
-def _serve() -> int:
+def _serve() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _stop)
-    answer = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
-    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # a print in a plot goes to stderr, not into the answer
-    job: list[bytes] = []
-    reader = threading.Thread(target=lambda: job.append(sys.stdin.buffer.read()), daemon=True)
-    reader.start()  # the parent's job read while matplotlib imports: its write never waits for that
-    _warm_up()
-    reader.join()
-    if not job[0]:  # (discarded)
-        return 0
-    outcomes = _side_by_side(pickle.loads(job[0]))
-    answer.write(pickle.dumps(outcomes, pickle.HIGHEST_PROTOCOL))
-    answer.close()
-    sys.stderr.flush()
-    os._exit(0)  # (nothing left to tear down: the parent does not wait for matplotlib's)
+    status = 1
+    try:
+        answer = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
+        os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # a print in a plot goes to stderr, not into the answer
+        job: list[bytes] = []
+        reader = threading.Thread(target=lambda: job.append(sys.stdin.buffer.read()), daemon=True)
+        reader.start()  # the parent's job read while matplotlib imports: its write never waits for that
+        _warm_up()
+        reader.join()
+        if job[0]:  # (empty: discarded)
+            answer.write(pickle.dumps(_one_after_the_other(pickle.loads(job[0])), pickle.HIGHEST_PROTOCOL))
+        answer.close()
+        status = 0
+    except Exception:  # noqa: BLE001  (no answer: the parent draws in its own process, and reports there)
+        pass
+    finally:
+        sys.stderr.flush()
+        os._exit(status)  # (nothing left to tear down: the parent does not wait for matplotlib's)
 
 
 if __name__ == "__main__":
-    sys.exit(_serve())
+    _serve()

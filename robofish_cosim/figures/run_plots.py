@@ -43,8 +43,8 @@ def write_run_plots(out_dir: Path, t: np.ndarray, sig: dict[str, np.ndarray], ti
     optionally command (n x 4: the N-CPG's commanded angles, drawn dashed beside them, so that a
     servo's tracking error shows), com_x, com_y, and (a run with servos) saturation, thermal_load,
     electrical_power (each n x 4: the servo panel).  `marks`: the run's events, labelled
-    (`phase_marks`); `boundaries`: more times with an unlabelled line.  The two are drawn side by
-    side in the prestarted plot worker where one waits (`plot_worker`), else here."""
+    (`phase_marks`); `boundaries`: more times with an unlabelled line.  Drawn in the prestarted
+    plot worker where one waits (`plot_worker`), else here."""
     from . import plot_worker
     out_dir = Path(out_dir)
     return plot_worker.draw_all([(write_trajectory_plot, (out_dir, sig, title)),
