@@ -162,12 +162,15 @@ def test_the_server_clock_is_the_simulated_time(watched):
     """A viewer stamps what it receives with the server's clock: it is set to a row's time
     before the row's messages go out (so a plot counts simulated seconds), and they reach
     the client within the writer's hand-over interval of it (0.1 s of wall time at
-    --realtime 1; the clock and the data travel in separate queues of foxglove-sdk)."""
+    --realtime 1; the clock and the data travel in separate queues of foxglove-sdk, so the
+    first rows can overtake the first clock: a row without one is within the same 0.5 s
+    of the start, as a clock behind a row is within 0.5 s of it)."""
     _, _, received = watched
     signals = [(log_time, clock) for topic, log_time, _, _, clock in received if topic == "/signals"]
-    off = [(log_time, clock) for log_time, clock in signals if clock is None or abs(clock - log_time) > 0.5e9]
+    off = [(log_time, clock) for log_time, clock in signals
+           if (log_time - signals[0][0] > 0.5e9 if clock is None else abs(clock - log_time) > 0.5e9)]
     assert not off, off[:5]
-    assert sum(clock >= log_time for log_time, clock in signals) > 0.9 * len(signals)
+    assert sum(clock is not None and clock >= log_time for log_time, clock in signals) > 0.9 * len(signals)
 
 
 def test_realtime_paces_the_swim_to_the_wall_clock(watched):

@@ -73,8 +73,10 @@ def main(argv: list[str] | None = None) -> int:
 
 def _draws_plots(argv: list[str]) -> bool:
     """`robofish run` or `sweep` with its plots (a guess from the words alone: a wrong one
-    costs a worker that is discarded)."""
-    return argv[:1] in (["run"], ["sweep"]) and not {"--no-plots", "-h", "--help"} & set(argv)
+    costs a worker that is discarded); not with `--live`, whose server's threads want the
+    start-up's CPU (the first message must follow the viewer's first clock) and whose run is
+    watched, not waited for."""
+    return argv[:1] in (["run"], ["sweep"]) and not {"--no-plots", "--live", "-h", "--help"} & set(argv)
 
 
 def _main(argv: list[str]) -> int:
