@@ -3,8 +3,8 @@
 `--repeat` times, each in fresh processes that import their own tree's `robofish_cosim`:
 
 (1) `robofish run scenarios/calm.toml --duration 4 --out DIR --quiet` (the default, bounded
-    configuration: servos in the loop), with its plots, with them drawn in the command's own
-    process (`ROBOFISH_PLOT_WORKER=0`, this tree only) and with `--no-plots`: the run's own
+    configuration: servos in the loop), with its plots, with them drawn in the plot worker
+    (`ROBOFISH_PLOT_WORKER=1`, this tree only) and with `--no-plots`: the run's own
     time (summary.json's `wall_time`, "in-run"), the process's wall and CPU time (with its
     children's: the plot worker's).
 (2) a 64-point sweep of 3 s points (calm water, 8 frequencies x 8 tail amplitudes, serial in
@@ -45,7 +45,7 @@ def _env(tree: Path) -> dict:
     return {**os.environ, "PYTHONPATH": str(tree), "PYTHONWARNINGS": "ignore"}
 
 
-RUN_MODES = {"plots": "plots (the default)", "in-process": "plots, `ROBOFISH_PLOT_WORKER=0` (drawn in the command's process)",
+RUN_MODES = {"plots": "plots (the default)", "worker": "plots, `ROBOFISH_PLOT_WORKER=1` (drawn in the plot worker)",
              "no-plots": "`--no-plots`"}
 
 
@@ -57,7 +57,7 @@ def one_run(tree: Path, out: Path, mode: str) -> dict:
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "robofish_cosim.cli", *RUN, "--out", str(out)]
                    + ([] if plots else ["--no-plots"]), cwd=tree,
-                   env={**_env(tree), "ROBOFISH_PLOT_WORKER": "0" if mode == "in-process" else "1"}, check=True,
+                   env={**_env(tree), "ROBOFISH_PLOT_WORKER": "1" if mode == "worker" else "0"}, check=True,
                    stdout=subprocess.DEVNULL)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -137,7 +137,7 @@ def main() -> None:
     print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
           f"load average before: {os.getloadavg()}; before = {trees['before']}, after = {ROOT}")
     runs = {(t, m): [] for t in trees for m in RUN_MODES if args.only != "sweeps"
-            and (m != "in-process" or t == "after")}
+            and (m != "worker" or t == "after")}
     sweeps = {(t, c): [] for t in trees for c in ("bounded", "paper") if args.only != "runs"}
     with tempfile.TemporaryDirectory() as d:
         for i in range(args.repeat):  # the variants take turns

@@ -60,9 +60,10 @@ def fmus() -> dict[tuple[str, bool], Path]:
 
 @pytest.fixture(autouse=True)
 def plots_drawn_in_the_test_process(monkeypatch):
-    """`robofish` verbs called in a test draw their plots in the test's process (a stand-in
-    for a plotting function is then always the one used, whatever ran before in this pytest
-    worker); tests/test_plot_worker.py asks for the worker where it tests it."""
+    """`robofish` verbs called in a test draw their plots in the test's process, as by
+    default, also where the machine's environment asks for the plot worker (a stand-in for a
+    plotting function is then always the one used); tests/test_plot_worker.py asks for the
+    worker where it tests it."""
     monkeypatch.setenv("ROBOFISH_PLOT_WORKER", "0")
 
 

@@ -28,6 +28,6 @@ def test_bench_short_runs_measures_every_run_variant(tmp_path):
     rows = [line for line in r.stdout.splitlines() if line.startswith(("| before", "| after"))]
     assert [row.split(" | ")[0] for row in rows] == ["| before, plots (the default)", "| before, `--no-plots`",
                                                      "| after, plots (the default)",
-                                                     "| after, plots, `ROBOFISH_PLOT_WORKER=0` (drawn in the "
-                                                     "command's process)", "| after, `--no-plots`"], r.stdout
+                                                     "| after, plots, `ROBOFISH_PLOT_WORKER=1` (drawn in the "
+                                                     "plot worker)", "| after, `--no-plots`"], r.stdout
     assert all(float(row.split(" | ")[1].split(" / ")[0]) > 0 for row in rows)

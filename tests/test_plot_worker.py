@@ -148,7 +148,7 @@ def test_ctrl_c_while_the_worker_writes_leaves_no_half_file(tmp_path, jobs_impor
 def test_robofish_run_draws_its_plots_in_the_worker(tmp_path):
     """The command's process never imports matplotlib (the worker draws), its summary lists
     the plots, and they are the pixels of the run drawn in the command's own process
-    (ROBOFISH_PLOT_WORKER=0)."""
+    (the default, ROBOFISH_PLOT_WORKER=0 here)."""
     for in_worker in (True, False):
         out = tmp_path / ("worker" if in_worker else "here")
         script = ("import sys; from robofish_cosim.cli import main; "

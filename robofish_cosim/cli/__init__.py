@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     ends quietly (as Python's documentation advises for SIGPIPE); anything else is a bug
     and keeps its traceback."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    if _draws_plots(argv):  # matplotlib imported in a worker while the command starts and swims
+    if _draws_plots(argv):  # with ROBOFISH_PLOT_WORKER=1: matplotlib imported in a worker while the command starts
         plot_worker.prestart()
     try:
         return _main(argv)

@@ -1,6 +1,9 @@
 """A run's plots drawn in a process of their own, started before the run (`prestart`), so that
 matplotlib's import and its first drawing (together about as long as a short run's plots)
-overlap the command's start-up and the simulation on the machine's other core.
+overlap the command's start-up and the simulation on another core.  Asked for with
+`ROBOFISH_PLOT_WORKER=1`: on the project's 2-vCPU machines, whose two vCPUs slow each other,
+it saved no wall time (BENCHMARKS.md, "Short runs", third pass), so commands draw in their own
+process by default.
 
     prestart()                  # early: spawns `python -m robofish_cosim.figures.plot_worker`,
                                 # which imports matplotlib and draws a warm-up figure
@@ -11,8 +14,8 @@ overlap the command's start-up and the simulation on the machine's other core.
 results in order; the first call that raises ends the job and its exception (with the worker's
 traceback as a note) is raised here, as drawing here would raise it.  Or it runs them here:
 with no worker waiting, one that died, an answer that does not unpickle, a function the worker
-cannot import by its name (a test's stand-in), or `ROBOFISH_PLOT_WORKER=0` in the environment
-(and on a system without POSIX pipes and sessions).  The files are the same either way (each
+cannot import by its name (a test's stand-in), or without `ROBOFISH_PLOT_WORKER=1` in the
+environment (and on a system without POSIX pipes and sessions).  The files are the same either way (each
 written atomically by the function itself), so a caller lists what is on disk after `draw_all`
 returns.  A worker is used once and ends; `discard` ends one not used.
 
@@ -124,9 +127,9 @@ class PlotWorker:
 
 def prestart() -> bool:
     """Start this process's plot worker unless one is waiting or matplotlib is already
-    imported here (then drawing here costs no import), `ROBOFISH_PLOT_WORKER=0` or the system
-    is not POSIX; False when none is waiting."""
-    if _waiting or "matplotlib.pyplot" in sys.modules or os.environ.get("ROBOFISH_PLOT_WORKER") == "0" \
+    imported here (then drawing here costs no import), `ROBOFISH_PLOT_WORKER=1` is not in the
+    environment or the system is not POSIX; False when none is waiting."""
+    if _waiting or "matplotlib.pyplot" in sys.modules or os.environ.get("ROBOFISH_PLOT_WORKER") != "1" \
             or os.name != "posix":
         return bool(_waiting)
     try:
